@@ -1,0 +1,3 @@
+"""tiltquad-px4: model, PX4 configuration, HIL/SITL bridge and log tools for tilt-rotor multicopters."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,5 @@
+import sys
+
+from tiltquad_px4.cli import main
+
+sys.exit(main())

@@ -1,0 +1,51 @@
+"""The ``tiltquad-px4`` command: a thin layer that parses, calls the library and prints.
+
+Each command group lives in a module of this package with a ``register(subparsers)``
+function; every sub-command sets ``func(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from tiltquad_px4 import __version__
+from tiltquad_px4.errors import UserError
+
+#: command groups, in the order ``--help`` lists them
+GROUPS = ["model"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every command group registered."""
+    parser = argparse.ArgumentParser(
+        prog="tiltquad-px4",
+        description="Model, PX4 configuration, HIL/SITL bridge and log tools for tilt-rotors.",
+    )
+    parser.add_argument("--version", action="version", version=f"tiltquad-px4 {__version__}")
+    sub = parser.add_subparsers(dest="group", metavar="COMMAND")
+    sub.required = True
+    for name in GROUPS:
+        importlib.import_module(f"tiltquad_px4.cli.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status (0 ok, 2 user error, 130 interrupted)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        print(f"tiltquad-px4: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("tiltquad-px4: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

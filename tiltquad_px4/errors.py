@@ -1,0 +1,8 @@
+"""The one exception type for user mistakes (bad files, bad options)."""
+
+
+class UserError(Exception):
+    """A problem the user can fix; the CLI prints the message and exits with status 2.
+
+    The message should name the file, line or field at fault.
+    """
