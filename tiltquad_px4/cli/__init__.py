@@ -14,7 +14,9 @@ from tiltquad_px4 import __version__
 from tiltquad_px4.errors import UserError
 
 #: command groups, in the order ``--help`` lists them
-GROUPS = ["model"]
+GROUPS = [
+    "model",
+]
 
 
 def build_parser() -> argparse.ArgumentParser:
