@@ -227,8 +227,8 @@ def analytic_ab(v: Vehicle, trim: Trim) -> tuple[np.ndarray, np.ndarray, np.ndar
     f0 = _unit_wrench(PlantArrays(v), trim.servo_angles)[0:3] @ trim.thrust
     a[3:6, 6:9] = -_skew(f0) / v.mass
     bv = np.vstack([np.linalg.solve(v.inertia, e[0:3]), e[3:6] / v.mass])
-    b = np.vstack([bv, np.zeros((6, v.n_actuators))])
-    return a, b, e
+    b = np.vstack([bv, np.zeros((6, v.n_actuators))]) + 0.0  # no negative zeros
+    return a, b, e + 0.0
 
 
 def a_thesis_form() -> np.ndarray:

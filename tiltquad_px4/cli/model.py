@@ -1,0 +1,190 @@
+"""``tiltquad-px4 model``: show a vehicle, its hover trim and its linear model."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from tiltquad_px4.linear import BV_ROWS, EFFECTIVENESS_ROWS, LinearModel, hover_trim, linearize
+from tiltquad_px4.vehicle import Vehicle, load_vehicle, vehicle_to_toml
+
+VEHICLE_HELP = "built-in vehicle name (aliv3) or path to a vehicle TOML file (default: aliv3)"
+
+
+def add_vehicle_option(p: argparse.ArgumentParser) -> None:
+    """The ``--vehicle`` option shared by every command that needs a vehicle."""
+    p.add_argument("--vehicle", default="aliv3", metavar="NAME|FILE", help=VEHICLE_HELP)
+
+
+def register(sub: Any) -> None:
+    model = sub.add_parser("model", help="vehicle model: description, hover trim, linear model")
+    msub = model.add_subparsers(dest="command", metavar="SUBCOMMAND")
+    msub.required = True
+
+    p = msub.add_parser("show", help="print the vehicle description")
+    add_vehicle_option(p)
+    p.add_argument("--toml", action="store_true",
+                   help="print a complete vehicle TOML that loads back to the same vehicle")
+    p.set_defaults(func=cmd_show)
+
+    p = msub.add_parser("trim", help="hover trim: motor speeds and PWM of every actuator")
+    add_vehicle_option(p)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_trim)
+
+    p = msub.add_parser("linearize", help="linear model at hover: A, B, Bv, ranks")
+    add_vehicle_option(p)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_linearize)
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(r[i])) for r in [header] + rows) for i in range(len(header))]
+    line = "  ".join(h.rjust(w) for h, w in zip(header, widths))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(str(c).rjust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join(out)
+
+
+def _matrix(m: np.ndarray, rows: list[str], cols: list[str], fmt: str = "{:.4g}") -> str:
+    return _table([[r] + [fmt.format(x) for x in row] for r, row in zip(rows, m)], [""] + cols)
+
+
+def describe(v: Vehicle) -> str:
+    """Human-readable description of a vehicle."""
+    out = [f"vehicle {v.name}: {v.description}",
+           f"mass {v.mass:g} kg, gravity {v.gravity:g} m/s^2",
+           "inertia (kg m^2):",
+           _matrix(v.inertia, ["x", "y", "z"], ["x", "y", "z"]), "", "rotors:"]
+    rows = []
+    for r in v.rotors:
+        tilts = ", ".join(f"{t.servo} about ({t.axis[0]:g}, {t.axis[1]:g}, {t.axis[2]:g})"
+                          for t in r.tilts) or "-"
+        rows.append([r.name, "(" + ", ".join(f"{x:g}" for x in r.position) + ")", r.spin,
+                     f"{r.propeller.kt:.4g}", f"{r.propeller.kq:.4g}", r.motor.name,
+                     r.tilt_model, tilts])
+    out.append(_table(rows, ["rotor", "position m", "spin", "KT", "KQ", "motor", "tilt model",
+                             "tilts"]))
+    if v.servos:
+        out += ["", "servos:"]
+        out.append(_table(
+            [[s.name, f"{s.pwm_min:g}..{s.pwm_max:g}", f"{s.pwm_trim:g}", f"{s.gain:.5g}",
+              f"{s.angle_min_deg:g}..{s.angle_max_deg:g}", f"{s.rate_limit_deg_s:g}",
+              f"{s.dead_band_us:g}", f"{s.time_constant:g}"] for s in v.servos],
+            ["servo", "PWM us", "trim us", "Ks rad/us", "range deg", "rate deg/s",
+             "dead band us", "tau s"]))
+    motors = {r.motor.name: r.motor for r in v.rotors}
+    out += ["", "motors:"]
+    out.append(_table(
+        [[m.name, f"{m.pwm_min:g}..{m.pwm_max:g}", f"{m.dead_zone_us:g}", f"{m.gain:g}",
+          f"{m.time_constant:g}", f"{m.pwm_resolution:g}"] for m in motors.values()],
+        ["motor", "PWM us", "dead zone us", "Kd rad/s/us", "tau s", "resolution us"]))
+    s = v.sensors
+    out += ["", "sensors:",
+            f"  accelerometer at {s.accelerometer.position} m, range {s.accelerometer.range:g}"
+            f" m/s^2, {s.accelerometer.rate:g} Hz",
+            f"  gyroscope range {s.gyroscope.range:g} rad/s, {s.gyroscope.rate:g} Hz",
+            f"  magnetometer field {s.magnetometer.field_ned} gauss, {s.magnetometer.rate:g} Hz",
+            f"  barometer p0 {s.barometer.sea_level_pressure:g} Pa, {s.barometer.rate:g} Hz",
+            f"  gps {s.gps.rate:g} Hz, delay {s.gps.delay:g} s"]
+    return "\n".join(out)
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    v = load_vehicle(args.vehicle)
+    print(vehicle_to_toml(v) if args.toml else describe(v), end="\n" if not args.toml else "")
+    return 0
+
+
+def _trim_json(v: Vehicle, omega: np.ndarray, pwm: np.ndarray, angles: np.ndarray,
+               thrust: np.ndarray) -> dict[str, Any]:
+    return {
+        "omega0": float(np.mean(omega)),
+        "omega": omega.tolist(),
+        "rpm": (omega * 60 / (2 * math.pi)).tolist(),
+        "thrust": thrust.tolist(),
+        "servo_angles_deg": np.degrees(angles).tolist(),
+        "pwm": pwm.tolist(),
+        "actuators": v.actuator_names,
+    }
+
+
+def cmd_trim(args: argparse.Namespace) -> int:
+    v = load_vehicle(args.vehicle)
+    t = hover_trim(v)
+    if args.json:
+        doc = {"vehicle": v.name, "trim": _trim_json(v, t.omega, t.pwm, t.servo_angles,
+                                                     t.thrust)}
+        print(json.dumps(doc, indent=2))
+        return 0
+    print(f"hover trim of {v.name} (level, all forces and moments balanced, eq. 2.8.6)")
+    rows = [[f"motor{r.name}", f"{w:.2f}", f"{w * 60 / (2 * math.pi):.0f}", f"{th:.4f}",
+             f"{p:.2f}"] for r, w, th, p in zip(v.rotors, t.omega, t.thrust, t.pwm)]
+    print(_table(rows, ["actuator", "omega rad/s", "rpm", "thrust N", "PWM us"]))
+    if v.servos:
+        rows = [[s.name, f"{math.degrees(a):.3f}", f"{p:.2f}"]
+                for s, a, p in zip(v.servos, t.servo_angles, t.pwm[v.n_motors:])]
+        print()
+        print(_table(rows, ["servo", "angle deg", "PWM us"]))
+    return 0
+
+
+def linear_json(v: Vehicle, lin: LinearModel) -> dict[str, Any]:
+    """The JSON document of ``model linearize --json``."""
+    t = lin.trim
+    return {
+        "vehicle": v.name,
+        "trim": _trim_json(v, t.omega, t.pwm, t.servo_angles, t.thrust),
+        "state_names": list(lin.state_names),
+        "input_names": list(lin.input_names),
+        "A": lin.A.tolist(),
+        "B": lin.B.tolist(),
+        "Bv": lin.Bv.tolist(),
+        "Bv_rows": BV_ROWS,
+        "Bv_units": "rad/s^2 per us (rows p', q', r'), m/s^2 per us (rows u', v', w')",
+        "effectiveness": lin.effectiveness.tolist(),
+        "effectiveness_rows": EFFECTIVENESS_ROWS,
+        "A_numeric": lin.A_numeric.tolist(),
+        "B_numeric": lin.B_numeric.tolist(),
+        "controllability_rank": lin.controllability_rank,
+        "observability_rank": lin.observability_rank,
+        "observability_outputs": ["p", "q", "r", "roll", "pitch", "yaw", "z"],
+        "bv_analytic_vs_numeric_max_rel_error": lin.bv_analytic_vs_numeric_max_rel_error,
+        "a_analytic_vs_numeric_max_abs_error": lin.a_analytic_vs_numeric_max_abs_error,
+    }
+
+
+def cmd_linearize(args: argparse.Namespace) -> int:
+    v = load_vehicle(args.vehicle)
+    lin = linearize(v)
+    if args.json:
+        print(json.dumps(linear_json(v, lin), indent=2))
+        return 0
+    t = lin.trim
+    names = list(lin.input_names)
+    print(f"linear model of {v.name} at hover (section 2.8)\n")
+    print("trim (eq. 2.8.16):")
+    print(_table([[n, f"{p:.2f}"] for n, p in zip(names, t.pwm)], ["actuator", "PWM us"]))
+    print(f"omega0 = {np.mean(t.omega):.2f} rad/s\n")
+    print("Bv (eq. 2.8.12; per us of PWM; rows p', q', r' in rad/s^2, u', v', w' in m/s^2):")
+    print(_matrix(lin.Bv, BV_ROWS, names, "{:.5g}"))
+    print("\nA (eq. 2.8.10 with the gravity coupling), non-zero entries:")
+    nz = [[lin.state_names[i] + "'", lin.state_names[j], f"{lin.A[i, j]:.4g}"]
+          for i, j in zip(*np.nonzero(lin.A))]
+    print(_table(nz, ["row", "column", "value"]))
+    print()
+    print(f"controllability rank  {lin.controllability_rank} of 12")
+    print(f"observability rank    {lin.observability_rank} of 12 "
+          "(measured p, q, r, roll, pitch, yaw, z; section 4.2)")
+    print(f"Bv analytic vs numerical Jacobian: max relative error "
+          f"{lin.bv_analytic_vs_numeric_max_rel_error:.2e}")
+    print(f"A analytic vs numerical Jacobian: max abs error "
+          f"{lin.a_analytic_vs_numeric_max_abs_error:.2e}")
+    return 0
+
+
+__all__ = ["register", "add_vehicle_option", "describe", "linear_json", "hover_trim"]
