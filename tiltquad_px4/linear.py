@@ -40,6 +40,7 @@ class Trim:
     thrust: np.ndarray  #: rotor thrusts, N
     servo_angles: np.ndarray  #: rad
     pwm: np.ndarray  #: all actuators (motors then servos), us, unquantised
+    attitude: np.ndarray  #: (roll, pitch) of the hover, rad; zero for a level hover
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -60,10 +61,12 @@ def _unit_wrench(arr: PlantArrays, alpha: np.ndarray) -> np.ndarray:
 
 
 def hover_trim(v: Vehicle) -> Trim:
-    """Level hover: net body force (0, 0, -m g0) and zero moment (eq. 2.8.6).
+    """Hover: net force balancing the weight and zero moment (eq. 2.8.6).
 
-    The minimum-norm thrusts with all servos at zero tilt are taken when they balance the
-    vehicle (ALIV3: T = m g0 / 4 each, eq. 2.4.4); otherwise servo angles are solved for too.
+    The minimum-norm thrusts with all servos at zero tilt are taken when they balance a level
+    vehicle (ALIV3: T = m g0 / 4 each, eq. 2.4.4). Otherwise servo angles are solved for too,
+    and, where a level hover is impossible (a tricopter's yaw servo also pushes sideways),
+    the roll and pitch of the hover as well (least squares, small angles preferred).
 
     Raises
     ------
@@ -71,30 +74,14 @@ def hover_trim(v: Vehicle) -> Trim:
         If the vehicle cannot hover within its motor and servo limits.
     """
     arr = PlantArrays(v)
-    target = np.array([0.0, 0.0, -v.mass * v.gravity, 0.0, 0.0, 0.0])
+    weight = v.mass * v.gravity
+    level = np.array([0.0, 0.0, -weight, 0.0, 0.0, 0.0])
     alpha = np.zeros(v.n_servos)
-    thrusts = np.linalg.lstsq(_unit_wrench(arr, alpha), target, rcond=None)[0]
-    scale = v.mass * v.gravity
-    residual = _unit_wrench(arr, alpha) @ thrusts - target
-    if np.max(np.abs(residual)) > 1e-9 * scale or np.any(thrusts <= 0):
-        kt = arr.rotors[:, 7]
-        lo = np.concatenate([np.zeros(v.n_motors), [s.angle_min for s in v.servos]])
-        hi = np.concatenate([np.full(v.n_motors, np.inf), [s.angle_max for s in v.servos]])
-        w_guess = np.sqrt(np.maximum(thrusts, scale / (4 * v.n_motors)) / kt)
-
-        def res(z: np.ndarray) -> np.ndarray:
-            f, m = forces_moments(arr, z[: v.n_motors], z[v.n_motors :])
-            return np.concatenate([(np.concatenate([f, m]) - target) / scale,
-                                   1e-3 * z[v.n_motors :]])
-
-        sol = least_squares(res, np.concatenate([w_guess, alpha]), bounds=(lo, hi),
-                            xtol=1e-15, ftol=1e-15, gtol=1e-15)
-        alpha = sol.x[v.n_motors :]
-        f, m = forces_moments(arr, sol.x[: v.n_motors], alpha)
-        if np.max(np.abs(np.concatenate([f, m]) - target)) > 1e-6 * scale:
-            raise UserError(f"vehicle {v.name!r}: no level hover trim exists "
-                            "(the rotors cannot balance weight and moments)")
-        thrusts = kt * sol.x[: v.n_motors] ** 2
+    attitude = np.zeros(2)
+    thrusts = np.linalg.lstsq(_unit_wrench(arr, alpha), level, rcond=None)[0]
+    residual = _unit_wrench(arr, alpha) @ thrusts - level
+    if np.max(np.abs(residual)) > 1e-9 * weight or np.any(thrusts <= 0):
+        thrusts, alpha, attitude = _solve_trim(v, arr, thrusts)
     omega = np.sqrt(thrusts / arr.rotors[:, 7])
     pwm = np.array(
         [motor_pwm_for_speed(r.motor, w) for r, w in zip(v.rotors, omega)]
@@ -106,7 +93,37 @@ def hover_trim(v: Vehicle) -> Trim:
                 f"vehicle {v.name!r}: motor {r.name} needs {p:.1f} us to hover, outside "
                 f"{r.motor.dead_zone_us:g}..{r.motor.pwm_max:g} us"
             )
-    return Trim(omega=omega, thrust=thrusts, servo_angles=alpha, pwm=pwm)
+    return Trim(omega=omega, thrust=thrusts, servo_angles=alpha, pwm=pwm, attitude=attitude)
+
+
+def _solve_trim(v: Vehicle, arr: PlantArrays,
+                guess: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Thrusts, servo angles and hover attitude by nonlinear least squares."""
+    weight = v.mass * v.gravity
+    nm, ns = v.n_motors, v.n_servos
+    kt = arr.rotors[:, 7]
+    lim = np.radians(30.0)
+    lo = np.concatenate([np.zeros(nm), [s.angle_min for s in v.servos], [-lim, -lim]])
+    hi = np.concatenate([np.full(nm, np.inf), [s.angle_max for s in v.servos], [lim, lim]])
+    w_guess = np.sqrt(np.maximum(guess, weight / (2 * nm)) / kt)
+
+    def wrench_error(z: np.ndarray) -> np.ndarray:
+        f, m = forces_moments(arr, z[:nm], z[nm : nm + ns])
+        g_body = rotation_from_euler(z[-2], z[-1], 0.0).T @ np.array([0.0, 0.0, weight])
+        return np.concatenate([f + g_body, m]) / weight
+
+    def res(z: np.ndarray) -> np.ndarray:
+        return np.concatenate([wrench_error(z), 1e-4 * z[nm:]])
+
+    z0 = np.concatenate([w_guess, np.zeros(ns + 2)])
+    sol = least_squares(res, z0, bounds=(lo, hi), xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    polished = least_squares(wrench_error, sol.x, bounds=(lo, hi), xtol=1e-15, ftol=1e-15,
+                             gtol=1e-15)
+    if np.max(np.abs(wrench_error(polished.x))) > 1e-9:
+        raise UserError(f"vehicle {v.name!r}: no hover trim exists within the servo range "
+                        "and 30 deg of tilt (the rotors cannot balance weight and moments)")
+    z = polished.x
+    return kt * z[:nm] ** 2, z[nm : nm + ns], z[nm + ns :]
 
 
 def state_derivative(v: Vehicle | PlantArrays, x: np.ndarray, u: np.ndarray,
@@ -195,6 +212,7 @@ def numerical_jacobians(v: Vehicle, trim: Trim, z0: float = -1.0) -> tuple[np.nd
     """(A, B) by central differences of :func:`state_derivative` at the trim point."""
     arr = PlantArrays(v)
     x0 = np.zeros(12)
+    x0[6:8] = trim.attitude
     x0[11] = z0
     u0 = trim.pwm.copy()
     a = np.zeros((12, 12))
@@ -214,21 +232,39 @@ def numerical_jacobians(v: Vehicle, trim: Trim, z0: float = -1.0) -> tuple[np.nd
     return a, b
 
 
+def _rotation_derivatives(roll: float, pitch: float, yaw: float) -> list[np.ndarray]:
+    """dS/droll, dS/dpitch, dS/dyaw of S = Sz(yaw) Sy(pitch) Sx(roll) (eq. 2.5.5)."""
+    cf, sf, ct, st, cs, ss = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))
+    sx = np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]])
+    sy = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
+    sz = np.array([[cs, -ss, 0], [ss, cs, 0], [0, 0, 1]])
+    dsx = np.array([[0, 0, 0], [0, -sf, -cf], [0, cf, -sf]])
+    dsy = np.array([[-st, 0, ct], [0, 0, 0], [-ct, 0, -st]])
+    dsz = np.array([[-ss, -cs, 0], [cs, -ss, 0], [0, 0, 0]])
+    return [sz @ sy @ dsx, sz @ dsy @ sx, dsz @ sy @ sx]
+
+
 def analytic_ab(v: Vehicle, trim: Trim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, effectiveness) from the analytic derivatives at hover.
 
-    A is eq. 2.8.10 plus the gravity coupling -skew(F0)/m between attitude and velocity
-    (x'' = -g0 theta, y'' = +g0 phi for a level hover); B = [Bv; 0] (eq. 2.8.11).
+    A is eq. 2.8.10 plus the gravity coupling dS/dPhi F0 / m between attitude and velocity
+    (for a level hover x'' = -g0 theta, y'' = +g0 phi); B = [Bv; 0] (eq. 2.8.11) with the
+    force rows turned into the world frame by the hover attitude (identity when level).
     """
     e = effectiveness_analytic(v, trim)
+    roll0, pitch0 = trim.attitude
     a = np.zeros((12, 12))
-    a[6:9, 0:3] = np.eye(3)
+    a[6:9, 0:3] = euler_rate_matrix(roll0, pitch0)
     a[9:12, 3:6] = np.eye(3)
     f0 = _unit_wrench(PlantArrays(v), trim.servo_angles)[0:3] @ trim.thrust
-    a[3:6, 6:9] = -_skew(f0) / v.mass
-    bv = np.vstack([np.linalg.solve(v.inertia, e[0:3]), e[3:6] / v.mass])
-    b = np.vstack([bv, np.zeros((6, v.n_actuators))]) + 0.0  # no negative zeros
-    return a, b, e + 0.0
+    for k, ds in enumerate(_rotation_derivatives(roll0, pitch0, 0.0)):
+        a[3:6, 6 + k] = ds @ f0 / v.mass
+    s0 = rotation_from_euler(roll0, pitch0, 0.0)
+    b = np.zeros((12, v.n_actuators))
+    b[0:3] = np.linalg.solve(v.inertia, e[0:3])
+    b[3:6] = s0 @ e[3:6] / v.mass
+    return a + 0.0, b + 0.0, e + 0.0  # + 0.0: no negative zeros in tables
 
 
 def a_thesis_form() -> np.ndarray:
@@ -315,9 +351,9 @@ def measurement_matrix(names: list[str] = MEASURED) -> np.ndarray:
 
 
 def max_relative_error(numeric: np.ndarray, analytic: np.ndarray) -> float:
-    """Largest entry-wise relative difference; an entry that is zero analytically is
-    compared with the largest entry of its row."""
-    scale = np.maximum(np.abs(analytic), 1e-9 * np.max(np.abs(analytic), axis=1, keepdims=True))
+    """Largest entry-wise relative difference; entries below 1e-6 of their row's largest
+    (zero analytically) are compared with that floor, not with themselves."""
+    scale = np.maximum(np.abs(analytic), 1e-6 * np.max(np.abs(analytic), axis=1, keepdims=True))
     scale = np.where(scale > 0, scale, 1.0)
     return float(np.max(np.abs(numeric - analytic) / scale))
 
@@ -329,7 +365,7 @@ class LinearModel:
     trim: Trim
     A: np.ndarray  #: 12 x 12, analytic (with gravity coupling)
     B: np.ndarray  #: 12 x n_actuators, analytic
-    Bv: np.ndarray  #: 6 x n_actuators, rows p', q', r', u', v', w', per us
+    Bv: np.ndarray  #: 6 x n_actuators, rows p', q', r', u', v', w' (body), per us
     effectiveness: np.ndarray  #: 6 x n_actuators, rows Mx, My, Mz (N m/us), Fx, Fy, Fz (N/us)
     A_numeric: np.ndarray
     B_numeric: np.ndarray
@@ -345,6 +381,7 @@ def linearize(v: Vehicle) -> LinearModel:
     """Trim, A, B, Bv and effectiveness at hover, analytic and numerical, with ranks."""
     trim = hover_trim(v)
     a, b, e = analytic_ab(v, trim)
+    bv = np.vstack([b[0:3], e[3:6] / v.mass])
     an, bn = numerical_jacobians(v, trim)
     rank_c = int(np.linalg.matrix_rank(controllability_matrix(a, b)))
     rank_o = int(np.linalg.matrix_rank(observability_matrix(a, measurement_matrix())))
@@ -352,7 +389,7 @@ def linearize(v: Vehicle) -> LinearModel:
         trim=trim,
         A=a,
         B=b,
-        Bv=b[0:6],
+        Bv=bv,
         effectiveness=e,
         A_numeric=an,
         B_numeric=bn,
