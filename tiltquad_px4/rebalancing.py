@@ -32,8 +32,8 @@ def _setting(v: Vehicle, thrust: list[float], phi2: float = 0.0, phi4: float = 0
              theta2: float = 0.0, theta4: float = 0.0) -> ActuatorSetting:
     t = np.array(thrust, dtype=float)
     if np.any(t < 0):
-        raise UserError("this manoeuvre needs a negative thrust: choose the tilt sign "
-                        "opposite to the requested acceleration")
+        raise UserError("this manoeuvre needs a negative thrust on a rotor: ask for less, "
+                        "or choose the tilt sign opposite to the requested acceleration")
     kt = np.array([r.propeller.kt for r in v.rotors])
     w = np.sqrt(t / kt)
     ang = np.array([phi2, phi4, theta2, theta4])
