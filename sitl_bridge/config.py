@@ -1,0 +1,168 @@
+"""Parameters of a bridge run (dataclasses; every field has a documented meaning)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from tiltquad_px4.errors import UserError
+
+#: the thesis' laboratory, IST Lisbon (latitude N, longitude E, altitude m AMSL, approximate)
+LISBON_LAB = (38.737, -9.139, 100.0)
+
+
+@dataclass(frozen=True)
+class Home:
+    """Where the vehicle starts: geodetic origin of the NED frame."""
+
+    latitude_deg: float = LISBON_LAB[0]
+    longitude_deg: float = LISBON_LAB[1]
+    altitude_m: float = LISBON_LAB[2]
+
+    def __post_init__(self) -> None:
+        if not -90.0 <= self.latitude_deg <= 90.0:
+            raise UserError(f"home latitude {self.latitude_deg} is outside -90..90 deg")
+        if not -180.0 <= self.longitude_deg <= 180.0:
+            raise UserError(f"home longitude {self.longitude_deg} is outside -180..180 deg")
+        if not -500.0 <= self.altitude_m <= 9000.0:
+            raise UserError(f"home altitude {self.altitude_m} m is outside -500..9000 m")
+
+    @classmethod
+    def parse(cls, text: str) -> Home:
+        """``LAT,LON[,ALT]`` in degrees and metres (the ``--home`` option)."""
+        try:
+            parts = [float(p) for p in text.split(",")]
+        except ValueError as exc:
+            raise UserError(f"--home: expected LAT,LON[,ALT] numbers, got {text!r}") from exc
+        if len(parts) not in (2, 3):
+            raise UserError(f"--home: expected LAT,LON[,ALT], got {text!r}")
+        return cls(*parts)
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.latitude_deg, self.longitude_deg, self.altitude_m)
+
+
+@dataclass
+class BridgeConfig:
+    """Everything a bridge run needs besides the vehicle.
+
+    Parameters
+    ----------
+    host, port, instance : str, int, int
+        TCP server address; the port is ``port + instance`` (PX4: 4560 + px4_instance).
+    lockstep : bool
+        Lockstep (PX4's default SITL) or free-running real time.
+    sensor_rate_hz : float
+        HIL_SENSOR (IMU) rate; PX4 expects 250 Hz.
+    plant_dt : float
+        Internal plant step [s]; the sensor period must be a whole number of plant steps.
+    reply_period_us : int
+        Shortest interval between PX4's actuator replies (1 / IMU_INTEG_RATE = 4000 us).
+    speed : float
+        Real-time factor of the free-running mode and of lockstep's free run before PX4's
+        first reply (0 = as fast as possible).
+    stall_timeout_s : float
+        Wall time to wait for a due actuator message before a lockstep stall is reported.
+    stall_action : {"error", "continue"}
+        On a stall: stop the run with an error, or report it and go on free-running.
+    on_disconnect : {"exit", "wait"}
+        When PX4 disconnects: end the run, or close the recording and wait for a new connection.
+    duration_s : float or None
+        Stop after this much simulated time (None: run until PX4 disconnects / Ctrl-C).
+    seed : int
+        Seed of the sensor noise.
+    noise : bool
+        Sensor noise on (PX4 flags perfectly constant sensors as stale: keep it on).
+    gps_rate_hz, gps_fix_delay_s : float
+        HIL_GPS rate (default: the vehicle's GPS rate) and the time to the first 3D fix.
+    home : Home
+        Geodetic origin (default: the thesis' lab in Lisbon).
+    peer_system_id : int or None
+        PX4's MAV_SYS_ID (default instance + 1); messages from other systems are ignored.
+    wait_for_heartbeat_s : float
+        How long to wait for PX4's first HEARTBEAT before sending sensors anyway.
+    bad_controls : {"clamp", "reject"}
+        What to do with NaN or out-of-range controls.
+    record_path : str or None
+        MCAP recording path (None: no recording).
+    record_every : int
+        Record the state/sensor channels every n-th step (PX4 replies are all recorded).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 4560
+    instance: int = 0
+    lockstep: bool = True
+    sensor_rate_hz: float = 250.0
+    plant_dt: float = 0.001
+    reply_period_us: int = 4000
+    speed: float = 1.0
+    stall_timeout_s: float = 10.0
+    stall_action: str = "error"
+    on_disconnect: str = "exit"
+    duration_s: float | None = None
+    seed: int = 0
+    noise: bool = True
+    gps_rate_hz: float | None = None
+    gps_fix_delay_s: float = 0.5
+    home: Home = field(default_factory=Home)
+    peer_system_id: int | None = None
+    wait_for_heartbeat_s: float = 2.0
+    bad_controls: str = "clamp"
+    record_path: str | None = None
+    record_every: int = 1
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> None:
+            raise UserError(f"bridge option {name}: {why}")
+
+        if not 0 <= self.instance <= 100:
+            bad("instance", f"{self.instance} is outside 0..100")
+        if self.port == 0:
+            pass                                  # any free port (tests); see Bridge.listen()
+        elif not 1 <= self.port + self.instance <= 65535:
+            bad("port", f"{self.port} + instance {self.instance} is not a TCP port")
+        if self.sensor_rate_hz <= 0:
+            bad("sensor_rate_hz", "must be > 0")
+        if self.plant_dt <= 0:
+            bad("plant_dt", "must be > 0")
+        n = self.sensor_period_s / self.plant_dt
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            bad("sensor_rate_hz", f"sensor period {self.sensor_period_s * 1e3:g} ms is not a "
+                f"whole number of plant steps of {self.plant_dt * 1e3:g} ms")
+        if abs(self.sensor_period_s * 1e6 - round(self.sensor_period_s * 1e6)) > 1e-6:
+            bad("sensor_rate_hz", "sensor period must be a whole number of microseconds")
+        if self.speed < 0:
+            bad("speed", "must be >= 0")
+        if self.stall_timeout_s <= 0:
+            bad("stall_timeout_s", "must be > 0")
+        if self.stall_action not in ("error", "continue"):
+            bad("stall_action", "must be 'error' or 'continue'")
+        if self.on_disconnect not in ("exit", "wait"):
+            bad("on_disconnect", "must be 'exit' or 'wait'")
+        if self.bad_controls not in ("clamp", "reject"):
+            bad("bad_controls", "must be 'clamp' or 'reject'")
+        if self.record_every < 1:
+            bad("record_every", "must be >= 1")
+        if self.duration_s is not None and self.duration_s <= 0:
+            bad("duration_s", "must be > 0")
+
+    @property
+    def sensor_period_s(self) -> float:
+        return 1.0 / self.sensor_rate_hz
+
+    @property
+    def sensor_period_us(self) -> int:
+        return int(round(1e6 / self.sensor_rate_hz))
+
+    @property
+    def substeps(self) -> int:
+        """Plant steps per sensor period."""
+        return int(round(self.sensor_period_s / self.plant_dt))
+
+    @property
+    def tcp_port(self) -> int:
+        return 0 if self.port == 0 else self.port + self.instance
+
+    @property
+    def px4_system_id(self) -> int:
+        return self.peer_system_id if self.peer_system_id is not None else self.instance + 1

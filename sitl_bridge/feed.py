@@ -1,0 +1,150 @@
+"""What the simulator tells PX4 each sensor period: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION.
+
+The readings come from the project's sensor models (:mod:`tiltquad_px4.sensors`, thesis
+section 2.6) evaluated on the plant's truth; this module only schedules them at their rates and
+puts them in PX4's units and frames (px4-interfaces.md section 2):
+
+- IMU (accel + gyro groups) in every HIL_SENSOR, i.e. at the sensor rate (250 Hz default);
+- magnetometer and barometer groups when their own period is due (whole groups, as PX4
+  tests ``(fields_updated & G) == G``); pressure in hPa, pressure altitude in m, temperature;
+- HIL_GPS at the GPS rate, through the model's delay line; fix 3D after ``gps_fix_delay_s``;
+- HIL_STATE_QUATERNION (ground truth) only at the interval PX4 asks for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl_bridge.link import (
+    ACCEL_FIELDS,
+    BARO_FIELDS,
+    GYRO_FIELDS,
+    MAG_FIELDS,
+    MavlinkLink,
+)
+from tiltquad_px4.sensors import SensorSuite, altitude_from_pressure, ned_to_geodetic
+
+#: UTC time of simulated time zero in HIL_GPS (PX4 stores it as time_utc_usec): 2026-01-01
+GPS_UTC_START_US = 1_767_225_600_000_000
+
+
+class Schedule:
+    """A periodic event on a simulated clock: due at t0, t0 + T, ... (never more often)."""
+
+    def __init__(self, period_us: float, first_us: float = 0.0) -> None:
+        self.period_us = float(period_us)
+        self.next_us = float(first_us)
+
+    def due(self, t_us: int) -> bool:
+        """True (and advance) when the event is due at ``t_us``."""
+        if self.period_us <= 0 or t_us < self.next_us:
+            return False
+        self.next_us += self.period_us
+        if self.next_us <= t_us:                    # fell behind: keep the rate, not the phase
+            self.next_us = t_us + self.period_us
+        return True
+
+
+@dataclass
+class SensorSample:
+    """The readings sent in one sensor period (None where a sensor was not due)."""
+
+    time_us: int
+    accel: np.ndarray
+    gyro: np.ndarray
+    mag: np.ndarray | None
+    pressure_pa: float | None
+    temperature_c: float | None
+    gps: object | None          # tiltquad_px4.sensors.GpsFix
+    fields_updated: int
+
+
+class SensorFeed:
+    """Builds the simulator -> PX4 messages of each sensor period from a plant.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        Sensor parameters (``vehicle.sensors``).
+    home : Home
+        Geodetic origin of the NED frame.
+    rng : numpy.random.Generator
+        Noise source (seeded: a run is reproducible).
+    noise : bool
+        False makes every reading noise-free (PX4 then flags them stale: for tests only).
+    gps_rate_hz : float or None
+        HIL_GPS rate (None: the vehicle's GPS rate).
+    gps_fix_delay_s : float
+        Simulated time before the receiver reports a 3D fix (before it: no fix).
+    """
+
+    def __init__(self, vehicle, home, rng: np.random.Generator, *, noise: bool = True,
+                 gps_rate_hz: float | None = None, gps_fix_delay_s: float = 0.5) -> None:
+        self.home = home
+        self.suite = SensorSuite.from_vehicle(
+            vehicle, rng, home_altitude=home.altitude_m,
+            home_lat_lon=(home.latitude_deg, home.longitude_deg))
+        if not noise:
+            for s in (self.suite.accelerometer, self.suite.gyroscope,
+                      self.suite.magnetometer, self.suite.barometer):
+                s.sigma = 0.0
+            self.suite.gps.position_noise = np.zeros(3)
+            self.suite.gps.velocity_noise = 0.0
+        s = vehicle.sensors
+        self.mag_schedule = Schedule(1e6 / s.magnetometer.rate)
+        self.baro_schedule = Schedule(1e6 / s.barometer.rate)
+        self.gps_schedule = Schedule(1e6 / (gps_rate_hz or s.gps.rate))
+        self.state_schedule = Schedule(0.0)          # off until PX4 asks (SET_MESSAGE_INTERVAL)
+        self.gps_fix_delay_us = gps_fix_delay_s * 1e6
+        noise_h = float(np.hypot(*np.asarray(s.gps.position_noise, float)[:2]))
+        self.eph_m = max(noise_h, 0.3)
+        self.epv_m = max(float(np.asarray(s.gps.position_noise, float)[2]), 0.4)
+        self.sea_level_pressure = float(s.barometer.sea_level_pressure)
+
+    def set_state_interval(self, interval_us: float, now_us: int) -> None:
+        """PX4's SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (<= 0: off)."""
+        self.state_schedule = Schedule(max(interval_us, 0.0), now_us)
+
+    def sample(self, plant, t_us: int) -> SensorSample:
+        """Readings due at ``t_us`` from the plant's current truth."""
+        su = self.suite
+        accel = su.accelerometer.measure(plant)
+        gyro = su.gyroscope.measure(plant)
+        fields = ACCEL_FIELDS | GYRO_FIELDS
+        mag = pressure = temperature = gps = None
+        if self.mag_schedule.due(t_us):
+            mag = su.magnetometer.measure(plant)
+            fields |= MAG_FIELDS
+        if self.baro_schedule.due(t_us):
+            pressure = su.barometer.measure(plant)
+            altitude = self.home.altitude_m - float(plant.position[2])
+            temperature = 15.0 - 0.0065 * altitude          # ISA lapse rate
+            fields |= BARO_FIELDS
+        if self.gps_schedule.due(t_us):
+            gps = su.gps.measure(plant)
+        return SensorSample(t_us, accel, gyro, mag, pressure, temperature, gps, fields)
+
+    def encode(self, link: MavlinkLink, plant, s: SensorSample) -> bytes:
+        """The bytes to send for one sample: HIL_SENSOR, then HIL_GPS / HIL_STATE_QUATERNION."""
+        zero = (0.0, 0.0, 0.0)
+        if s.pressure_pa is not None:
+            p_hpa = s.pressure_pa / 100.0
+            p_alt = float(altitude_from_pressure(s.pressure_pa, self.sea_level_pressure))
+        else:
+            p_hpa = p_alt = 0.0
+        out = link.hil_sensor(s.time_us, s.accel, s.gyro, s.mag if s.mag is not None else zero,
+                              p_hpa, p_alt, s.temperature_c or 0.0, s.fields_updated)
+        if s.gps is not None:
+            fix = 3 if s.time_us >= self.gps_fix_delay_us else 0
+            g = s.gps
+            out += link.hil_gps(GPS_UTC_START_US + s.time_us, fix, g.latitude_deg,
+                                g.longitude_deg, g.altitude_m,
+                                self.eph_m, self.epv_m, g.velocity_ned)
+        if self.state_schedule.due(s.time_us):
+            lat, lon, alt = ned_to_geodetic(plant.position, self.home.as_tuple())
+            accel_body = plant.rotation.T @ plant.acceleration
+            out += link.hil_state_quaternion(s.time_us, plant.quaternion, plant.rates, lat, lon,
+                                             alt, plant.velocity, accel_body)
+        return out

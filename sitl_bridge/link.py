@@ -1,0 +1,168 @@
+"""MAVLink 2 framing of the PX4 simulator link (px4-interfaces.md sections 1-2), via pymavlink.
+
+One :class:`MavlinkLink` per connection: it packs the messages a simulator sends (HIL_SENSOR,
+HIL_GPS, HIL_STATE_QUATERNION, HEARTBEAT, COMMAND_ACK) and parses what arrives, keeping only
+well-formed messages from the expected system.  Everything else -- random bytes, bad CRCs,
+unknown message ids, messages from other system ids -- is dropped and counted in
+:class:`LinkCounters`, never raised.
+
+pymavlink computes the CRC with ``fastcrc`` when it is installed (a dependency of this
+project); the pure-Python fallback is several times slower.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+#: HIL_SENSOR ``fields_updated`` groups that PX4 tests as ``(flags & G) == G``
+ACCEL_FIELDS = 1 | 2 | 4
+GYRO_FIELDS = 8 | 16 | 32
+MAG_FIELDS = 64 | 128 | 256
+BARO_FIELDS = 512 | 2048 | 4096          # abs_pressure, pressure_alt, temperature
+DIFF_PRESSURE_FIELDS = 1024
+RESET_FIELDS = 1 << 31
+
+#: MAVLink ids used on the link
+MSG_HEARTBEAT = 0
+MSG_COMMAND_LONG = 76
+MSG_HIL_ACTUATOR_CONTROLS = 93
+MSG_HIL_SENSOR = 107
+MSG_HIL_GPS = 113
+MSG_HIL_STATE_QUATERNION = 115
+CMD_SET_MESSAGE_INTERVAL = 511
+
+#: MAV_MODE_FLAG_SAFETY_ARMED
+MODE_ARMED = 128
+
+
+@dataclass
+class LinkCounters:
+    """What arrived on the link, by kind (all counts of messages or bad-data events)."""
+
+    accepted: int = 0
+    bad_data: int = 0          # bad prefix, bad CRC, truncated frames: pymavlink BAD_DATA events
+    bad_bytes: int = 0         # bytes in those events
+    unknown: int = 0           # well-framed messages of ids outside the common dialect
+    other_system: int = 0      # well-formed messages from another system id
+    unhandled: int = 0         # well-formed messages from PX4 the simulator does not use
+
+    def as_dict(self) -> dict[str, int]:
+        """The counters as a plain dict."""
+        return asdict(self)
+
+    @property
+    def ignored(self) -> int:
+        """Everything that was dropped."""
+        return self.bad_data + self.unknown + self.other_system + self.unhandled
+
+
+class MavlinkLink:
+    """Packs and parses MAVLink 2 for one simulator <-> autopilot connection.
+
+    Parameters
+    ----------
+    system_id, component_id : int
+        Our own ids (the simulator's; PX4 ignores them).
+    peer_system_id : int or None
+        Accept only messages from this system id (PX4: MAV_SYS_ID = instance + 1); ``None``
+        accepts the first system that sends a valid message and then only that one.
+    """
+
+    def __init__(self, system_id: int = 1, component_id: int = 200,
+                 peer_system_id: int | None = None) -> None:
+        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.peer_system_id = peer_system_id
+        self.counters = LinkCounters()
+
+    # -- receiving ----------------------------------------------------------------------------
+    def feed(self, data: bytes) -> list[mavlink2.MAVLink_message]:
+        """Parse received bytes; return the accepted messages in order (others are counted)."""
+        out = []
+        msgs = self.mav.parse_buffer(data)
+        if not msgs:
+            return out
+        c = self.counters
+        for m in msgs:
+            mid = m.get_msgId()
+            if mid < 0:                      # MAVLink_bad_data (id -1)
+                c.bad_data += 1
+                c.bad_bytes += len(m.get_msgbuf() or b"")
+                continue
+            if type(m) is mavlink2.MAVLink_unknown:
+                c.unknown += 1
+                continue
+            sysid = m.get_srcSystem()
+            if self.peer_system_id is None:
+                self.peer_system_id = sysid
+            elif sysid != self.peer_system_id:
+                c.other_system += 1
+                continue
+            c.accepted += 1
+            out.append(m)
+        return out
+
+    # -- sending ------------------------------------------------------------------------------
+    def heartbeat(self) -> bytes:
+        """Our HEARTBEAT (type generic, autopilot invalid: a simulator, not an autopilot)."""
+        return self.mav.heartbeat_encode(
+            mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink2.MAV_STATE_ACTIVE).pack(self.mav)
+
+    def command_ack(self, command: int, result: int) -> bytes:
+        """COMMAND_ACK for a COMMAND_LONG (result: MAV_RESULT)."""
+        target = self.peer_system_id or 0
+        return self.mav.command_ack_encode(command, result, 0, 0, target, 0).pack(self.mav)
+
+    def hil_sensor(self, time_usec: int, accel, gyro, mag, abs_pressure_hpa: float,
+                   pressure_alt_m: float, temperature_c: float, fields_updated: int,
+                   sensor_id: int = 0) -> bytes:
+        """HIL_SENSOR (107): SI units, body FRD, pressure in hPa (section 2.1)."""
+        return self.mav.hil_sensor_encode(
+            int(time_usec), float(accel[0]), float(accel[1]), float(accel[2]),
+            float(gyro[0]), float(gyro[1]), float(gyro[2]),
+            float(mag[0]), float(mag[1]), float(mag[2]),
+            float(abs_pressure_hpa), 0.0, float(pressure_alt_m), float(temperature_c),
+            int(fields_updated), int(sensor_id)).pack(self.mav)
+
+    def hil_gps(self, time_usec: int, fix_type: int, lat_deg: float, lon_deg: float,
+                alt_m: float, eph_m: float, epv_m: float, vel_ned, satellites: int = 10,
+                gps_id: int = 0) -> bytes:
+        """HIL_GPS (113): degE7, mm, eph/epv in cm (as PX4 reads them), cm/s NED (section 2.2)."""
+        import math
+
+        vn, ve, vd = (float(v) for v in vel_ned)
+        ground = math.hypot(vn, ve)
+        cog = (math.degrees(math.atan2(ve, vn)) % 360.0) * 100.0 if ground > 0.1 else 65535
+        return self.mav.hil_gps_encode(
+            int(time_usec), int(fix_type), int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
+            int(round(alt_m * 1000.0)), _u16(eph_m * 100.0), _u16(epv_m * 100.0),
+            _u16(ground * 100.0), _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0),
+            int(cog) if cog != 65535 else 65535, int(satellites), int(gps_id), 0).pack(self.mav)
+
+    def hil_state_quaternion(self, time_usec: int, quaternion, rates, lat_deg: float,
+                             lon_deg: float, alt_m: float, vel_ned, accel_body) -> bytes:
+        """HIL_STATE_QUATERNION (115): ground truth; accelerations in mG (section 2.3)."""
+        vn, ve, vd = (float(v) for v in vel_ned)
+        g = 9.80665
+        return self.mav.hil_state_quaternion_encode(
+            int(time_usec), [float(q) for q in quaternion],
+            float(rates[0]), float(rates[1]), float(rates[2]),
+            int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), int(round(alt_m * 1000.0)),
+            _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0),
+            _u16((vn * vn + ve * ve + vd * vd) ** 0.5 * 100.0), 0,
+            _i16(accel_body[0] / g * 1000.0), _i16(accel_body[1] / g * 1000.0),
+            _i16(accel_body[2] / g * 1000.0)).pack(self.mav)
+
+
+def _u16(v: float) -> int:
+    return int(min(max(round(v), 0), 65534))
+
+
+def _i16(v: float) -> int:
+    return int(min(max(round(v), -32767), 32767))

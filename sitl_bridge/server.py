@@ -1,0 +1,417 @@
+"""The bridge: a TCP server PX4 SITL connects to, stepping our plant as PX4's simulator.
+
+PX4 is the TCP client (px4-interfaces.md 1.1); the bridge listens on ``host:port+instance``
+(127.0.0.1:4560 by default), waits for PX4's HEARTBEAT, then each sensor period steps the plant
+(``substeps`` plant steps, e.g. 4 x 1 ms), sends the sensor messages of the new time and reads
+PX4's answers; in lockstep it waits for PX4's actuator message whenever one is due
+(:mod:`sitl_bridge.lockstep`).  Every session is recorded to MCAP, flushed as it goes and closed
+on Ctrl-C, on PX4 disconnect and on errors.
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sitl_bridge.config import BridgeConfig
+from sitl_bridge.feed import SensorFeed
+from sitl_bridge.link import (
+    CMD_SET_MESSAGE_INTERVAL,
+    MSG_COMMAND_LONG,
+    MSG_HEARTBEAT,
+    MSG_HIL_ACTUATOR_CONTROLS,
+    MSG_HIL_STATE_QUATERNION,
+    MavlinkLink,
+)
+from sitl_bridge.lockstep import LockstepPolicy, LockstepStall
+from sitl_bridge.outputs import ActuatorCommands, OutputMap
+from tiltquad_px4.errors import UserError
+
+#: MAV_RESULT
+RESULT_ACCEPTED = 0
+RESULT_UNSUPPORTED = 3
+
+
+class PeerClosed(ConnectionError):
+    """PX4 closed the TCP connection."""
+
+
+@dataclass
+class SessionSummary:
+    """How one PX4 connection went."""
+
+    steps: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    replies: int = 0
+    stalls: int = 0
+    first_reply_time_s: float | None = None
+    end_reason: str = ""
+    recording: str | None = None
+    link: dict = field(default_factory=dict)
+    controls: dict = field(default_factory=dict)
+    final_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / self.wall_time_s if self.wall_time_s > 0 else 0.0
+
+
+def _default_plant(vehicle, dt: float):
+    from tiltquad_px4.dynamics import Plant
+
+    return Plant(vehicle, dt=dt)
+
+
+class Bridge:
+    """Our plant as PX4's simulator over TCP.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The vehicle model.
+    config : BridgeConfig
+        Address, lockstep, rates, recording...
+    output_map : OutputMap or None
+        controls[] -> actuator map (None: motors on 0..n-1, servos after, modern PX4).
+    progress : callable or None
+        Receives one-line status messages (the CLI prints them to stderr).
+    plant_factory : callable or None
+        ``plant_factory(vehicle, dt)`` -> a plant with the :class:`tiltquad_px4.dynamics.Plant`
+        interface (default: that class).
+    """
+
+    def __init__(self, vehicle, config: BridgeConfig, output_map: OutputMap | None = None, *,
+                 progress: Callable[[str], None] | None = None,
+                 plant_factory: Callable | None = None) -> None:
+        self.vehicle = vehicle
+        self.config = config
+        self.output_map = output_map or OutputMap.identity(vehicle.n_motors, vehicle.n_servos)
+        self.progress = progress or (lambda msg: None)
+        self.plant_factory = plant_factory or _default_plant
+        self._server: socket.socket | None = None
+        self.sessions: list[SessionSummary] = []
+        self.plant = None
+
+    # -- socket -------------------------------------------------------------------------------
+    def listen(self) -> tuple[str, int]:
+        """Bind and listen; returns the address. A port in use is a :class:`UserError`."""
+        cfg = self.config
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            srv.bind((cfg.host, cfg.tcp_port))
+        except OSError as exc:
+            srv.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise UserError(
+                    f"{cfg.host}:{cfg.tcp_port}: TCP port already in use (another simulator "
+                    f"or bridge?); stop it or choose another --port/--instance") from exc
+            raise UserError(f"{cfg.host}:{cfg.tcp_port}: cannot listen: {exc.strerror}") from exc
+        srv.listen(1)
+        self._server = srv
+        return srv.getsockname()[:2]
+
+    def close(self) -> None:
+        """Stop listening."""
+        if self._server is not None:
+            self._server.close()
+            self._server = None
+
+    def serve(self, accept_timeout_s: float | None = None) -> list[SessionSummary]:
+        """Accept PX4 connections and run a session for each.
+
+        With ``on_disconnect="exit"`` one session is run; with ``"wait"`` the bridge waits for
+        the next connection after a disconnect (until Ctrl-C or ``accept_timeout_s``).
+        """
+        if self._server is None:
+            self.listen()
+        cfg = self.config
+        n = 0
+        try:
+            while True:
+                self.progress(f"waiting for PX4 on {cfg.host}:{cfg.tcp_port} (TCP)")
+                conn = self._accept(accept_timeout_s)
+                if conn is None:
+                    self.progress("no connection within the accept timeout")
+                    break
+                n += 1
+                path = self._recording_path(n)
+                summary = self.run_session(conn, path)
+                self.sessions.append(summary)
+                if cfg.on_disconnect == "exit" or summary.end_reason != "PX4 disconnected":
+                    break
+                self.progress("waiting for a new connection (on_disconnect=wait)")
+        finally:
+            self.close()
+        return self.sessions
+
+    def _accept(self, timeout_s: float | None) -> socket.socket | None:
+        srv = self._server
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            wait = 0.5 if deadline is None else max(0.0, min(0.5, deadline - time.monotonic()))
+            r, _, _ = select.select([srv], [], [], wait)
+            if r:
+                conn, addr = srv.accept()
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self.progress(f"PX4 connected from {addr[0]}:{addr[1]}")
+                return conn
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+
+    def _recording_path(self, n: int) -> str | None:
+        p = self.config.record_path
+        if p is None or n == 1:
+            return p
+        path = Path(p)
+        return str(path.with_name(f"{path.stem}-{n}{path.suffix}"))
+
+    # -- one session --------------------------------------------------------------------------
+    def run_session(self, conn: socket.socket, record_path: str | None = None
+                    ) -> SessionSummary:
+        """Run the simulation for one PX4 connection until it ends; always closes ``conn``."""
+        session = _Session(self, conn, record_path)
+        try:
+            return session.run()
+        finally:
+            conn.close()
+
+
+class _Session:
+    """State of one connection (plant, sensors, lockstep bookkeeping, recording)."""
+
+    def __init__(self, bridge: Bridge, conn: socket.socket, record_path: str | None) -> None:
+        cfg = bridge.config
+        self.bridge = bridge
+        self.cfg = cfg
+        self.conn = conn
+        self.record_path = record_path
+        v = bridge.vehicle
+        self.link = MavlinkLink(peer_system_id=cfg.px4_system_id)
+        self.plant = bridge.plant_factory(v, cfg.plant_dt)
+        bridge.plant = self.plant
+        self.feed = SensorFeed(v, cfg.home, np.random.default_rng(cfg.seed), noise=cfg.noise,
+                               gps_rate_hz=cfg.gps_rate_hz, gps_fix_delay_s=cfg.gps_fix_delay_s)
+        self.actuators = ActuatorCommands(v, bridge.output_map, cfg.bad_controls)
+        self.policy = LockstepPolicy(cfg.reply_period_us)
+        self.pwm = self.actuators.disarmed_pwm.copy()
+        self.heartbeat_seen = False
+        self.step = 0
+        self.t_us = 0
+        self.summary = SessionSummary(recording=record_path)
+        self.rec = None
+        self._rx = bytearray()
+        self._problem_reported = False
+
+    # -- receiving ----------------------------------------------------------------------------
+    def _poll(self, timeout_s: float) -> bool:
+        """Read what is there (waiting up to ``timeout_s``); handle it. False on timeout."""
+        if timeout_s > 0:
+            r, _, _ = select.select([self.conn], [], [], timeout_s)
+            if not r:
+                return False
+        try:
+            data = self.conn.recv(65536, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return False
+        except (ConnectionResetError, OSError) as exc:
+            raise PeerClosed(str(exc)) from exc
+        if not data:
+            raise PeerClosed("connection closed")
+        for m in self.link.feed(data):
+            self._handle(m)
+        return True
+
+    def _handle(self, m) -> None:
+        mid = m.get_msgId()
+        if mid == MSG_HIL_ACTUATOR_CONTROLS:
+            self.pwm = self.actuators.apply(m.controls, m.mode)
+            self.policy.on_reply(m.time_usec)
+            if self.summary.first_reply_time_s is None:
+                self.summary.first_reply_time_s = m.time_usec / 1e6
+                self.bridge.progress(f"first HIL_ACTUATOR_CONTROLS at simulated "
+                                     f"{m.time_usec / 1e6:.3f} s: lockstep engaged"
+                                     if self.cfg.lockstep else
+                                     f"first HIL_ACTUATOR_CONTROLS at {m.time_usec / 1e6:.3f} s")
+            c = self.actuators.counters
+            if c.first_problem and not self._problem_reported:
+                self._problem_reported = True
+                self.bridge.progress(f"bad controls ({self.cfg.bad_controls}): "
+                                     f"{c.first_problem}")
+            if self.rec is not None:
+                self.rec.write("/px4/actuator_controls", m.time_usec / 1e6,
+                               {"controls": list(m.controls), "mode": int(m.mode),
+                                "flags": int(m.flags)})
+        elif mid == MSG_HEARTBEAT:
+            self.heartbeat_seen = True
+            self._send(self.link.heartbeat())
+        elif mid == MSG_COMMAND_LONG:
+            if m.command == CMD_SET_MESSAGE_INTERVAL:
+                if int(m.param1) == MSG_HIL_STATE_QUATERNION:
+                    self.feed.set_state_interval(m.param2, self.t_us)
+                    self._send(self.link.command_ack(m.command, RESULT_ACCEPTED))
+                else:
+                    self._send(self.link.command_ack(m.command, RESULT_UNSUPPORTED))
+            else:
+                self._send(self.link.command_ack(m.command, RESULT_UNSUPPORTED))
+        else:
+            self.link.counters.unhandled += 1
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self.conn.sendall(data)
+        except (BrokenPipeError, ConnectionResetError, OSError) as exc:
+            raise PeerClosed(str(exc)) from exc
+
+    # -- the loop -----------------------------------------------------------------------------
+    def run(self) -> SessionSummary:
+        s = self.summary
+        wall0 = time.monotonic()
+        try:
+            if self.record_path is not None:
+                from tiltquad_px4.recording import Recorder
+
+                self.rec = Recorder(self.record_path, metadata=self._metadata())
+            self._wait_heartbeat()
+            self._loop(wall0)
+            s.end_reason = "duration reached"
+        except PeerClosed:
+            s.end_reason = "PX4 disconnected"
+            self.bridge.progress(f"PX4 disconnected at step {self.step} (simulated "
+                                 f"{self.t_us / 1e6:.3f} s)")
+        except LockstepStall as exc:
+            s.end_reason = "lockstep stall"
+            self.bridge.progress(str(exc))
+            raise
+        except KeyboardInterrupt:
+            s.end_reason = "interrupted"
+            raise
+        except BaseException as exc:
+            s.end_reason = f"error: {exc}"
+            raise
+        finally:
+            s.wall_time_s = time.monotonic() - wall0
+            s.steps = self.step
+            s.sim_time_s = self.t_us / 1e6
+            s.replies = self.policy.replies
+            s.link = self.link.counters.as_dict()
+            c = self.actuators.counters
+            s.controls = {"messages": c.messages, "nan_values": c.nan_values,
+                          "out_of_range_values": c.out_of_range_values,
+                          "rejected_messages": c.rejected_messages}
+            s.final_position = tuple(float(x) for x in self.plant.position)
+            if self.rec is not None:
+                self.rec.close()
+                self.bridge.progress(f"recording closed: {self.record_path}")
+        return s
+
+    def _metadata(self) -> dict:
+        cfg = self.cfg
+        return {"source": "sitl_bridge", "vehicle": self.bridge.vehicle.name,
+                "seed": cfg.seed, "lockstep": cfg.lockstep, "sensor_rate_hz": cfg.sensor_rate_hz,
+                "plant_dt": cfg.plant_dt, "home": ",".join(f"{x:g}" for x in cfg.home.as_tuple()),
+                "output_era": self.bridge.output_map.era,
+                "channels": ",".join(str(c) for c in self.bridge.output_map.channels)}
+
+    def _wait_heartbeat(self) -> None:
+        deadline = time.monotonic() + self.cfg.wait_for_heartbeat_s
+        while not self.heartbeat_seen:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.bridge.progress("no HEARTBEAT from PX4: sending sensors anyway")
+                return
+            self._poll(min(left, 0.05))
+
+    def _loop(self, wall0: float) -> None:
+        cfg = self.cfg
+        plant = self.plant
+        feed = self.feed
+        link = self.link
+        policy = self.policy
+        rec = self.rec
+        n_sub = cfg.substeps
+        dt_us = cfg.sensor_period_us
+        end_us = None if cfg.duration_s is None else int(round(cfg.duration_s * 1e6))
+        speed = cfg.speed
+        every = cfg.record_every
+        lockstep = cfg.lockstep
+        timeout = cfg.stall_timeout_s
+        pace_t0_us = 0
+        pace_wall0 = time.monotonic()
+        last_progress = pace_wall0
+        nm = self.bridge.vehicle.n_motors
+        while end_us is None or self.t_us < end_us:
+            plant.step(self.pwm, n=n_sub)
+            self.step += 1
+            self.t_us = self.step * dt_us
+            sample = feed.sample(plant, self.t_us)
+            self._send(feed.encode(link, plant, sample))
+            self._poll(0.0)
+            waited = 0.0
+            if lockstep and policy.must_wait(self.t_us):
+                w0 = time.monotonic()
+                while policy.must_wait(self.t_us):
+                    left = timeout - (time.monotonic() - w0)
+                    if left <= 0:
+                        self.summary.stalls += 1
+                        stall = LockstepStall(self.step, self.t_us, timeout)
+                        if cfg.stall_action == "error":
+                            raise stall
+                        self.bridge.progress(f"{stall}; free-running until PX4 answers")
+                        policy.restart()
+                        break
+                    self._poll(left)
+                waited = time.monotonic() - w0
+            elif speed > 0:
+                target = pace_wall0 + (self.t_us - pace_t0_us) / 1e6 / speed
+                while True:
+                    left = target - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._poll(left)
+            if rec is not None and self.step % every == 0:
+                self._record(sample, waited, nm)
+            now = time.monotonic()
+            if now - last_progress >= 5.0:
+                last_progress = now
+                rate = self.step / (now - wall0)
+                self.bridge.progress(
+                    f"simulated {self.t_us / 1e6:8.2f} s, {rate:7.0f} steps/s, "
+                    f"{policy.replies} replies, armed={self.actuators.armed}, "
+                    f"z={plant.position[2]:+.2f} m")
+
+    def _record(self, s, waited: float, nm: int) -> None:
+        rec = self.rec
+        plant = self.plant
+        t = s.time_us / 1e6
+        roll, pitch, yaw = plant.euler
+        pos = plant.position
+        vel = plant.velocity
+        w = plant.rates
+        rec.write("/truth/state", t, {
+            "roll": roll, "pitch": pitch, "yaw": yaw, "x": pos[0], "y": pos[1], "z": pos[2],
+            "vx": vel[0], "vy": vel[1], "vz": vel[2], "p": w[0], "q": w[1], "r": w[2]})
+        pwm = self.pwm
+        rec.write("/actuators/pwm", t, {"motor_us": list(pwm[:nm]), "servo_us": list(pwm[nm:])})
+        rec.write("/sensors/imu", t, {"accel": list(s.accel), "gyro": list(s.gyro)})
+        if s.mag is not None:
+            rec.write("/sensors/mag", t, {"field": list(s.mag)})
+        if s.pressure_pa is not None:
+            rec.write("/sensors/baro", t, {"pressure_pa": s.pressure_pa,
+                                           "temperature_c": s.temperature_c})
+        if s.gps is not None:
+            g = s.gps
+            rec.write("/sensors/gps", t, {
+                "lat_deg": g.latitude_deg, "lon_deg": g.longitude_deg, "alt_m": g.altitude_m,
+                "vn": g.velocity_ned[0], "ve": g.velocity_ned[1], "vd": g.velocity_ned[2],
+                "fix_type": 3 if s.time_us >= self.feed.gps_fix_delay_us else 0})
+        rec.write("/bridge/lockstep", t, {"step": self.step, "sim_time_us": s.time_us,
+                                          "wall_wait_s": waited, "replies": self.policy.replies})

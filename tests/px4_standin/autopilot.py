@@ -1,0 +1,317 @@
+"""Commander, flight modes and outputs of the stand-in autopilot -- TEST STAND-IN.
+
+Driven only by the simulator's messages: ``on_hil_sensor`` runs estimator, controllers and
+commander at the sensor rate and returns the ``controls[]`` PX4 would send.  Modes follow
+PX4's custom modes (AUTO.TAKEOFF / AUTO.LOITER / AUTO.LAND / OFFBOARD).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tests.px4_standin.control import CascadedController
+from tests.px4_standin.estimator import StandInEstimator
+from tests.px4_standin.simlink import StaleDetector
+from tiltquad_px4.dynamics import quaternion_from_euler
+
+EARTH_RADIUS_M = 6378137.0
+#: PX4 custom main modes / AUTO sub modes
+MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 3, 4, 6
+SUB_TAKEOFF, SUB_LOITER, SUB_LAND = 2, 3, 6
+MODES = {"takeoff": (MAIN_AUTO, SUB_TAKEOFF), "hold": (MAIN_AUTO, SUB_LOITER),
+         "land": (MAIN_AUTO, SUB_LAND), "offboard": (MAIN_OFFBOARD, 0)}
+#: MAV_LANDED_STATE
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+
+
+def read_output_functions(path: str | Path) -> dict[int, int]:
+    """PWM_MAIN_FUNCn of an airframe file (channel 0-based -> function), as PX4 reads params."""
+    funcs = {}
+    for line in Path(path).read_text().splitlines():
+        m = re.match(r"\s*param\s+(?:set-default|set)\s+(?:PWM_MAIN|HIL_ACT)_FUNC(\d+)\s+(\d+)",
+                     line)
+        if m:
+            funcs[int(m[1]) - 1] = int(m[2])
+    return funcs
+
+
+@dataclass
+class Setpoint:
+    """Offboard attitude setpoint (SET_ATTITUDE_TARGET)."""
+
+    q: np.ndarray
+    thrust: float
+    time: float
+
+
+@dataclass
+class Params:
+    """The few PX4 parameters the stand-in honours."""
+
+    values: dict = field(default_factory=lambda: {
+        "MIS_TAKEOFF_ALT": 2.5, "MPC_TKO_SPEED": 1.0, "MPC_LAND_SPEED": 0.6,
+        "COM_DISARM_PRFLT": 10.0, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": 0.5,
+        "MAV_SYS_ID": 1.0})
+
+
+class StandInAutopilot:
+    """Estimator + controllers + commander; outputs like PX4's pwm_out_sim."""
+
+    def __init__(self, vehicle, functions: dict[int, int] | None, legacy: bool = False) -> None:
+        self.vehicle = vehicle
+        self.est = StandInEstimator(vehicle)
+        self.ctrl = CascadedController(vehicle)
+        self.params = Params()
+        self.params.values["MPC_THR_HOVER"] = round(self.ctrl.alloc.hover_thrust, 4)
+        nm, ns = vehicle.n_motors, vehicle.n_servos
+        if functions is None:       # default layout: motors 1.., servos after
+            functions = {i: 101 + i for i in range(nm)}
+            functions.update({nm + j: 201 + j for j in range(ns)})
+        self.functions = functions
+        self.legacy = legacy
+        self.armed = False
+        self.mode = "hold"
+        self.landed = True
+        self.t = 0.0
+        self.last_t: float | None = None
+        self.pos_sp = np.zeros(3)
+        self.yaw_sp = 0.0
+        self.takeoff_alt = None
+        self.offboard_sp: Setpoint | None = None
+        self.armed_time = 0.0
+        self.land_quiet_since: float | None = None
+        self.stale = {k: StaleDetector() for k in ("accel", "gyro", "mag", "baro")}
+        self.home_lla: tuple[float, float, float] | None = None
+        self.messages: list[str] = []
+        self.pwm = self._idle_pwm()
+        self._rates = np.zeros(3)
+        self.sea_level = float(vehicle.sensors.barometer.sea_level_pressure)
+
+    # -- health -------------------------------------------------------------------------------
+    @property
+    def sensors_stale(self) -> list[str]:
+        return [k for k, d in self.stale.items() if d.stale]
+
+    def ready(self) -> bool:
+        """Pre-arm checks: estimate healthy, GPS position, no stale sensor."""
+        return (not self.sensors_stale and self.est.position_ok(self.t)
+                and self.home_lla is not None)
+
+    def say(self, text: str) -> None:
+        self.messages.append(text)
+
+    # -- sensors ------------------------------------------------------------------------------
+    def on_hil_sensor(self, m) -> None:
+        t = m.time_usec / 1e6
+        dt = 0.004 if self.last_t is None else max(t - self.last_t, 1e-4)
+        self.last_t = t
+        self.t = t
+        f = m.fields_updated
+        accel = (m.xacc, m.yacc, m.zacc)
+        gyro = (m.xgyro, m.ygyro, m.zgyro)
+        mag = (m.xmag, m.ymag, m.zmag) if (f & 448) == 448 else None
+        if (f & 7) == 7:
+            self.stale["accel"].update(accel)
+        if (f & 56) == 56:
+            self.stale["gyro"].update(gyro)
+        if mag is not None:
+            self.stale["mag"].update(mag)
+        stale_mag = self.stale["mag"].stale
+        self.est.update_imu(t, dt, accel, gyro, None if stale_mag else mag)
+        self._rates = np.asarray(gyro, float) - self.est.gyro_bias
+        if (f & 6656) == 6656:                    # baro used only with bits 9, 11 and 12
+            self.stale["baro"].update((m.abs_pressure,))
+            p = m.abs_pressure * 100.0
+            alt = 44330.0 * (1.0 - (p / self.sea_level) ** (1.0 / 5.255))
+            self.est.update_baro(alt)
+        self._control(dt)
+
+    def on_hil_gps(self, m) -> None:
+        lat, lon, alt = m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0
+        if m.fix_type >= 3 and self.est.origin is None:
+            self.est.origin = (lat, lon, alt)
+        if self.est.origin is None:
+            return
+        lat0, lon0, _ = self.est.origin
+        north = math.radians(lat - lat0) * EARTH_RADIUS_M
+        east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+        vel = (m.vn / 100.0, m.ve / 100.0, m.vd / 100.0)
+        self.est.update_gps(self.t, m.fix_type, north, east, vel, (lat, lon, alt))
+        if self.home_lla is None and self.est.position_ok(self.t):
+            self.home_lla = self.est.origin
+            self.say("home set")
+
+    # -- commands -----------------------------------------------------------------------------
+    def arm(self, arm: bool, force: bool = False) -> bool:
+        if arm:
+            if self.armed:
+                return True
+            if not (self.ready() or force):
+                why = ("sensors stale: " + ", ".join(self.sensors_stale) if self.sensors_stale
+                       else "estimate not ready")
+                self.say(f"Preflight Fail: {why}")
+                return False
+            self.armed = True
+            self.armed_time = self.t
+            self.landed = True
+            self.mode = "hold"
+            self.pos_sp = self.est.position.copy()
+            self.yaw_sp = float(self.est.euler[2])
+            self.ctrl.reset()
+            self.say("Armed")
+            return True
+        if self.armed and not self.landed and not force:
+            return False
+        self._disarm("by command")
+        return True
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self.mode = "hold"
+        self.landed = True
+        self.say(f"Disarmed {why}")
+
+    def takeoff(self, altitude_amsl: float | None) -> bool:
+        if not self.armed:
+            return False
+        rel = self.params.values["MIS_TAKEOFF_ALT"]
+        if altitude_amsl is not None and math.isfinite(altitude_amsl) and self.home_lla:
+            rel = altitude_amsl - self.home_lla[2]
+        self.takeoff_alt = max(rel, 0.5)
+        p = self.est.position
+        self.pos_sp = np.array([p[0], p[1], p[2]])
+        self.yaw_sp = float(self.est.euler[2])
+        self.mode = "takeoff"
+        self.landed = False
+        self.ctrl.reset()
+        self.say(f"Takeoff to {self.takeoff_alt:.1f} m")
+        return True
+
+    def land(self) -> bool:
+        if not self.armed:
+            return False
+        self.mode = "land"
+        self.pos_sp = self.est.position.copy()
+        self.land_quiet_since = None
+        return True
+
+    def set_mode(self, main: int, sub: int) -> bool:
+        if main == MAIN_OFFBOARD:
+            sp = self.offboard_sp
+            if sp is None or self.t - sp.time > self.params.values["COM_OF_LOSS_T"]:
+                self.say("Offboard denied: no setpoints")
+                return False
+            self.mode = "offboard"
+            return True
+        if main == MAIN_AUTO and sub == SUB_LOITER or main == MAIN_POSCTL:
+            self.mode = "hold"
+            self.pos_sp = self.est.position.copy()
+            return True
+        if main == MAIN_AUTO and sub == SUB_LAND:
+            return self.land()
+        if main == MAIN_AUTO and sub == SUB_TAKEOFF:
+            return self.takeoff(None)
+        return False
+
+    def set_attitude_target(self, q, thrust: float) -> None:
+        self.offboard_sp = Setpoint(np.asarray(q, float), float(thrust), self.t)
+
+    # -- control ------------------------------------------------------------------------------
+    def _idle_pwm(self) -> np.ndarray:
+        v = self.vehicle
+        return np.array([r.motor.pwm_min for r in v.rotors] + [s.pwm_trim for s in v.servos],
+                        float)
+
+    def _control(self, dt: float) -> None:
+        est = self.est
+        if not self.armed:
+            self.pwm = self._idle_pwm()
+            return
+        if self.landed and self.mode not in ("takeoff",):
+            if self.t - self.armed_time > self.params.values["COM_DISARM_PRFLT"]:
+                self._disarm("(no takeoff)")
+            self.pwm = self._idle_pwm()
+            return
+        pos, vel = est.position, est.velocity
+        q = est.q
+        vz_override = None
+        if self.mode == "takeoff":
+            target = -self.takeoff_alt
+            self.pos_sp[2] = max(target, self.pos_sp[2] - self.params.values["MPC_TKO_SPEED"] * dt)
+            if abs(pos[2] - target) < 0.1:
+                self.mode = "hold"
+                self.pos_sp[2] = target
+                self.say("Takeoff done: holding")
+        elif self.mode == "land":
+            vz_override = self.params.values["MPC_LAND_SPEED"]
+            if abs(vel[2]) < 0.15 and pos[2] > -0.5:
+                if self.land_quiet_since is None:
+                    self.land_quiet_since = self.t
+                elif self.t - self.land_quiet_since > 1.0:
+                    self._disarm("(landed)")
+                    self.pwm = self._idle_pwm()
+                    return
+            else:
+                self.land_quiet_since = None
+        if self.mode == "offboard":
+            sp = self.offboard_sp
+            if sp is None or self.t - sp.time > self.params.values["COM_OF_LOSS_T"]:
+                self.say("Offboard lost: holding")
+                self.mode = "hold"
+                self.pos_sp = pos.copy()
+            else:
+                q_sp = sp.q
+                thrust_n = sp.thrust * self.ctrl.alloc.max_thrust
+        if self.mode != "offboard":
+            q_sp, thrust_n = self.ctrl.position(pos, vel, self.pos_sp, self.yaw_sp, dt,
+                                                vz_override)
+        self.pwm, _ = self.ctrl.attitude(q, self._rates, q_sp, thrust_n, dt)
+
+    # -- outputs ------------------------------------------------------------------------------
+    def controls(self) -> list[float]:
+        """controls[16] as pwm_out_sim sends them (px4-interfaces.md 2.5 and 9)."""
+        out = [0.0] * 16
+        if not self.armed:
+            return out
+        v = self.vehicle
+        nm = v.n_motors
+        if self.legacy:
+            out = [-1.0] * 16
+        for ch, func in self.functions.items():
+            if 101 <= func < 101 + nm:
+                k = func - 101
+                m = v.rotors[k].motor
+                u = (self.pwm[k] - m.pwm_min) / (m.pwm_max - m.pwm_min)
+                out[ch] = round(min(max(u, 0.0), 1.0), 3)
+            elif 201 <= func < 201 + v.n_servos:
+                k = func - 201
+                s = v.servos[k]
+                p = self.pwm[nm + k]
+                u = ((p - s.pwm_trim) / (s.pwm_max - s.pwm_trim) if p >= s.pwm_trim
+                     else (p - s.pwm_trim) / (s.pwm_trim - s.pwm_min))
+                out[ch] = round(min(max(u, -1.0), 1.0) / 0.002) * 0.002
+        return out
+
+    # -- telemetry helpers --------------------------------------------------------------------
+    @property
+    def custom_mode(self) -> int:
+        main, sub = MODES[self.mode]
+        return (main << 16) | (sub << 24)
+
+    @property
+    def landed_state(self) -> int:
+        if self.landed:
+            return LANDED_ON_GROUND
+        if self.mode == "takeoff":
+            return LANDED_TAKEOFF
+        if self.mode == "land":
+            return LANDED_LANDING
+        return LANDED_IN_AIR
+
+    def euler_quaternion(self, roll: float, pitch: float, yaw: float) -> np.ndarray:
+        return quaternion_from_euler(roll, pitch, yaw)
