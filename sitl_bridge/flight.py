@@ -1,0 +1,343 @@
+"""Fly a scripted manoeuvre through PX4's MAVLink API link (``sitl run``).
+
+The plan (:func:`fly`) is the same for both clients:
+
+1. wait until the autopilot reports a healthy estimate (SYS_STATUS pre-arm/GPS bits, a home
+   position), 2. set MIS_TAKEOFF_ALT and arm, 3. take off (MAV_CMD_NAV_TAKEOFF) and wait for the
+   altitude, 4. hover in hold, 5. stream offboard attitude setpoints (SET_ATTITUDE_TARGET),
+   switch to OFFBOARD and fly the manoeuvre's attitude steps while the script holds the altitude
+   through the thrust setpoint, 6. back to hold, land, wait until disarmed.
+
+Every phase is timed on the autopilot's *simulated* clock (``time_boot_ms`` of its telemetry), so
+it does not matter how fast lockstep runs; wall-clock limits only guard against a dead link.
+
+Clients: :class:`PymavlinkClient` (pymavlink, always available) and
+:class:`sitl_bridge.flight_mavsdk.MavsdkClient` (MAVSDK-Python's gRPC API, package
+``mavsdk-grpc``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sitl_bridge.maneuvers import Maneuver
+
+os.environ.setdefault("MAVLINK20", "1")
+
+#: PX4 custom modes (main << 16 | sub << 24)
+PX4_MODE_HOLD = (4, 3)
+PX4_MODE_OFFBOARD = (6, 0)
+#: MAV_LANDED_STATE
+LANDED_ON_GROUND = 1
+
+
+class FlightError(RuntimeError):
+    """The scripted flight could not be completed (the message says which phase)."""
+
+
+@dataclass
+class FlightState:
+    """What the script knows of the vehicle (from telemetry)."""
+
+    sim_time_s: float = 0.0
+    armed: bool = False
+    landed_state: int = 0
+    relative_alt_m: float = 0.0
+    north_m: float = 0.0
+    east_m: float = 0.0
+    vz_m_s: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    healthy: bool = False
+    home: bool = False
+    messages: list[str] = field(default_factory=list)
+
+
+@dataclass
+class FlightReport:
+    """What happened in the flight (simulated times in s, angles in deg, distances in m)."""
+
+    maneuver: str
+    client: str
+    phases: dict[str, float] = field(default_factory=dict)
+    hover_altitude_error_max_m: float | None = None
+    hover_horizontal_drift_max_m: float | None = None
+    yaw_tracking: list[dict] = field(default_factory=list)
+    landed: bool = False
+    messages: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+class PymavlinkClient:
+    """PX4's API link through pymavlink (COMMAND_LONG, PARAM_SET, SET_ATTITUDE_TARGET).
+
+    Parameters
+    ----------
+    url : str
+        pymavlink connection string, e.g. ``udpin:127.0.0.1:14540`` (PX4 instance 0 sends its
+        API link there).
+    system_id : int
+        PX4's MAV_SYS_ID (instance + 1).
+    """
+
+    name = "pymavlink"
+
+    def __init__(self, url: str = "udpin:127.0.0.1:14540", system_id: int = 1) -> None:
+        from pymavlink import mavutil
+
+        self._mavutil = mavutil
+        self.conn = mavutil.mavlink_connection(url, source_system=245, source_component=190)
+        self.system_id = system_id
+        self.state = FlightState()
+        self._acks: dict[int, int] = {}
+        self._params: dict[str, float] = {}
+
+    # -- telemetry ----------------------------------------------------------------------------
+    def pump(self, timeout_s: float = 0.05) -> None:
+        """Read the messages that arrive within ``timeout_s`` (wall) and update the state."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            m = self.conn.recv_match(blocking=True, timeout=max(0.0, deadline - time.monotonic()))
+            if m is None:
+                return
+            self._update(m)
+            if time.monotonic() >= deadline:
+                return
+
+    def _update(self, m) -> None:
+        if m.get_srcSystem() != self.system_id:
+            return
+        s = self.state
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            if m.autopilot != 12:
+                return
+            s.armed = bool(m.base_mode & 128)
+        elif kind == "ATTITUDE":
+            s.sim_time_s = max(s.sim_time_s, m.time_boot_ms / 1000.0)
+            s.roll, s.pitch, s.yaw = m.roll, m.pitch, m.yaw
+        elif kind == "LOCAL_POSITION_NED":
+            s.sim_time_s = max(s.sim_time_s, m.time_boot_ms / 1000.0)
+            s.relative_alt_m = -m.z
+            s.north_m, s.east_m = m.x, m.y
+            s.vz_m_s = m.vz
+        elif kind == "EXTENDED_SYS_STATE":
+            s.landed_state = m.landed_state
+        elif kind == "SYS_STATUS":
+            need = (self._mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
+                    | self._mavutil.mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+            s.healthy = (m.onboard_control_sensors_health & need) == need
+        elif kind == "HOME_POSITION":
+            s.home = True
+        elif kind == "STATUSTEXT":
+            s.messages.append(m.text)
+        elif kind == "COMMAND_ACK":
+            self._acks[m.command] = m.result
+        elif kind == "PARAM_VALUE":
+            self._params[m.param_id] = m.param_value
+
+    # -- commands -----------------------------------------------------------------------------
+    def command(self, cmd: int, *params: float, timeout_s: float = 3.0) -> int:
+        """COMMAND_LONG, retried until PX4 acknowledges it; returns MAV_RESULT."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for _ in range(3):
+            self._acks.pop(cmd, None)
+            self.conn.mav.command_long_send(self.system_id, 1, cmd, 0, *p)
+            deadline = time.monotonic() + timeout_s / 3
+            while time.monotonic() < deadline:
+                self.pump(0.02)
+                if cmd in self._acks:
+                    return self._acks[cmd]
+        raise FlightError(f"no COMMAND_ACK for command {cmd}")
+
+    def connect(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if m is not None and m.get_srcSystem() == self.system_id and m.autopilot == 12:
+                self._update(m)
+                return
+        raise FlightError(f"no PX4 HEARTBEAT on the API link within {timeout_s:g} s")
+
+    def set_param(self, name: str, value: float) -> None:
+        for _ in range(3):
+            self.conn.mav.param_set_send(self.system_id, 1, name.encode(), float(value),
+                                         self._mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline:
+                self.pump(0.02)
+                if abs(self._params.get(name, math.nan) - value) < 1e-4:
+                    return
+        raise FlightError(f"PX4 did not confirm parameter {name} = {value}")
+
+    def get_param(self, name: str) -> float | None:
+        for _ in range(3):
+            self.conn.mav.param_request_read_send(self.system_id, 1, name.encode(), -1)
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline:
+                self.pump(0.02)
+                if name in self._params:
+                    return self._params[name]
+        return None
+
+    def arm(self) -> bool:
+        return self.command(400, 1.0) == 0
+
+    def takeoff(self, altitude_m: float) -> bool:
+        return self.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
+
+    def land(self) -> bool:
+        return self.command(21, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
+
+    def set_mode(self, main: int, sub: int) -> bool:
+        return self.command(176, 1, main, sub) == 0
+
+    def start_offboard(self) -> bool:
+        return self.set_mode(*PX4_MODE_OFFBOARD)
+
+    def stop_offboard(self) -> bool:
+        return self.set_mode(*PX4_MODE_HOLD)
+
+    def set_attitude(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
+        """Offboard attitude setpoint (rad) with a normalised thrust 0..1."""
+        from tiltquad_px4.dynamics import quaternion_from_euler
+
+        q = [float(x) for x in quaternion_from_euler(roll, pitch, yaw)]
+        self.conn.mav.set_attitude_target_send(int(self.state.sim_time_s * 1000),
+                                               self.system_id, 1, 0b00000111, q, 0, 0, 0,
+                                               float(thrust))
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = None,
+        wall_timeout_s: float = 600.0) -> FlightReport:
+    """Fly ``maneuver`` with ``client``; returns the report (raises FlightError on failure)."""
+    say = progress or (lambda m: None)
+    rep = FlightReport(maneuver.name, client.name)
+    s = client.state
+    wall_end = time.monotonic() + wall_timeout_s
+
+    def wait(pred: Callable[[], bool], sim_s: float, what: str) -> None:
+        t_end = s.sim_time_s + sim_s
+        while not pred():
+            if s.sim_time_s > t_end:
+                raise FlightError(f"{what}: not within {sim_s:g} s of simulated time "
+                                  f"(last messages: {'; '.join(s.messages[-3:]) or 'none'})")
+            if time.monotonic() > wall_end:
+                raise FlightError(f"{what}: wall-clock limit of {wall_timeout_s:g} s reached")
+            client.pump(0.02)
+
+    say("waiting for a healthy estimate and a home position")
+    wait(lambda: s.healthy and s.home, 120.0, "healthy estimate")
+    rep.phases["healthy"] = s.sim_time_s
+    hover_thrust = client.get_param("MPC_THR_HOVER") or 0.5
+    client.set_param("MIS_TAKEOFF_ALT", maneuver.takeoff_alt_m)
+    say(f"arming (simulated t = {s.sim_time_s:.1f} s)")
+    for _ in range(5):
+        if client.arm():
+            break
+        client.pump(0.5)
+    else:
+        raise FlightError(f"arming refused: {'; '.join(s.messages[-3:])}")
+    rep.phases["armed"] = s.sim_time_s
+    if not client.takeoff(maneuver.takeoff_alt_m):
+        raise FlightError("take-off refused")
+    say(f"taking off to {maneuver.takeoff_alt_m:g} m")
+    wait(lambda: s.relative_alt_m > maneuver.takeoff_alt_m - 0.15, 30.0, "take-off")
+    wait(lambda: abs(s.vz_m_s) < 0.2, 10.0, "settling after take-off")
+    rep.phases["takeoff_done"] = s.sim_time_s
+    # hover in hold
+    t0 = s.sim_time_s
+    n0, e0 = s.north_m, s.east_m
+    alt_err = drift = 0.0
+    say(f"hovering {maneuver.hover_s:g} s")
+    while s.sim_time_s - t0 < maneuver.hover_s:
+        client.pump(0.02)
+        if s.sim_time_s - t0 > 1.0:           # PX4 finishes the take-off manoeuvre first
+            alt_err = max(alt_err, abs(s.relative_alt_m - maneuver.takeoff_alt_m))
+            drift = max(drift, math.hypot(s.north_m - n0, s.east_m - e0))
+        if time.monotonic() > wall_end:
+            raise FlightError("hover: wall-clock limit reached")
+    rep.hover_altitude_error_max_m = alt_err
+    rep.hover_horizontal_drift_max_m = drift
+    rep.phases["hover_done"] = s.sim_time_s
+    if maneuver.steps:
+        _offboard_steps(client, maneuver, hover_thrust, rep, say, wall_end)
+    say("landing")
+    if not client.land():
+        raise FlightError("land refused")
+    rep.phases["land"] = s.sim_time_s
+    wait(lambda: not s.armed, 60.0, "landing and disarm")
+    rep.phases["disarmed"] = s.sim_time_s
+    rep.landed = True
+    rep.messages = list(s.messages)
+    say(f"landed and disarmed at simulated t = {s.sim_time_s:.1f} s")
+    return rep
+
+
+def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: FlightReport,
+                    say, wall_end: float) -> None:
+    s = client.state
+    alt_ref = maneuver.takeoff_alt_m
+    yaw0 = s.yaw
+    integ = 0.0
+    last_t = s.sim_time_s
+
+    def thrust_for(roll: float, pitch: float) -> float:
+        nonlocal integ, last_t
+        dt = max(0.0, min(s.sim_time_s - last_t, 0.1))
+        last_t = s.sim_time_s
+        err = alt_ref - s.relative_alt_m
+        integ = max(-2.0, min(2.0, integ + err * dt))
+        acc = 2.0 * err - 2.5 * (-s.vz_m_s) + 0.6 * integ         # m/s^2 up
+        tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
+        return max(0.05, min(0.95, hover_thrust * (1.0 + acc / 9.81) / tilt))
+
+    def send(roll: float, pitch: float, yaw: float) -> None:
+        client.set_attitude(roll, pitch, yaw, thrust_for(roll, pitch))
+
+    for _ in range(10):                      # PX4 needs setpoints before OFFBOARD
+        send(0.0, 0.0, yaw0)
+        client.pump(0.02)
+    if not client.start_offboard():
+        raise FlightError(f"OFFBOARD refused: {'; '.join(s.messages[-3:])}")
+    rep.phases["offboard"] = s.sim_time_s
+    say("offboard attitude steps")
+    for i, step in enumerate(maneuver.steps):
+        r, p = math.radians(step.roll_deg), math.radians(step.pitch_deg)
+        y = _wrap(yaw0 + math.radians(step.yaw_deg))
+        t_start = s.sim_time_s
+        worst = 0.0
+        while s.sim_time_s - t_start < step.duration_s:
+            send(r, p, y)
+            client.pump(0.02)
+            if time.monotonic() > wall_end:
+                raise FlightError("offboard: wall-clock limit reached")
+        worst = abs(math.degrees(_wrap(s.yaw - y)))
+        rep.yaw_tracking.append({"step": i, "yaw_ref_deg": math.degrees(y),
+                                 "yaw_end_deg": math.degrees(s.yaw),
+                                 "yaw_error_end_deg": worst,
+                                 "roll_end_deg": math.degrees(s.roll),
+                                 "pitch_end_deg": math.degrees(s.pitch)})
+    t_start = s.sim_time_s
+    while s.sim_time_s - t_start < maneuver.settle_s:
+        send(0.0, 0.0, _wrap(yaw0 + math.radians(maneuver.steps[-1].yaw_deg)))
+        client.pump(0.02)
+    if not client.stop_offboard():
+        raise FlightError("leaving OFFBOARD refused")
+    rep.phases["offboard_done"] = s.sim_time_s

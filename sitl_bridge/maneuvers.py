@@ -1,0 +1,72 @@
+"""Scripted manoeuvres for ``sitl run``: take-off, hover, offboard attitude steps, land.
+
+Each manoeuvre takes off to ``takeoff_alt_m`` (PX4's AUTO.TAKEOFF), hovers ``hover_s`` in
+AUTO.LOITER, flies its offboard attitude steps (roll, pitch in deg; yaw in deg relative to the
+heading at the start of the steps; the altitude is held by the script through the thrust
+setpoint), returns to hold and lands.  Durations are simulated seconds.
+
+- ``hover``: take-off, 10 s hover, land.
+- ``yaw``: the thesis' flight-test yaw manoeuvre (section 5.3): yaw +90 deg and back, then a
+  full 360 deg turn in four quick 90 deg steps.
+- ``attitude-steps``: roll +10 deg and back, pitch +10 deg and back (fig. 4.1 style steps).
+- ``flight-test``: attitude steps, then the yaw manoeuvre.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tiltquad_px4.errors import UserError
+
+
+@dataclass(frozen=True)
+class AttitudeStep:
+    """Hold an attitude setpoint for ``duration_s`` simulated seconds."""
+
+    duration_s: float
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class Maneuver:
+    """A scripted flight."""
+
+    name: str
+    description: str
+    steps: tuple[AttitudeStep, ...] = ()
+    takeoff_alt_m: float = 2.0
+    hover_s: float = 10.0
+    settle_s: float = 3.0
+
+    @property
+    def duration_s(self) -> float:
+        """Simulated time of the hover, the steps and the settling (without take-off/land)."""
+        return self.hover_s + sum(s.duration_s for s in self.steps) + self.settle_s
+
+
+_YAW = (AttitudeStep(3.0, yaw_deg=90.0), AttitudeStep(3.0, yaw_deg=0.0),
+        AttitudeStep(1.0, yaw_deg=90.0), AttitudeStep(1.0, yaw_deg=180.0),
+        AttitudeStep(1.0, yaw_deg=270.0), AttitudeStep(2.0, yaw_deg=360.0))
+_ATT = (AttitudeStep(3.0, roll_deg=10.0), AttitudeStep(3.0), AttitudeStep(3.0, pitch_deg=10.0),
+        AttitudeStep(3.0))
+
+MANEUVERS: dict[str, Maneuver] = {
+    m.name: m for m in (
+        Maneuver("hover", "take-off to 2 m, hover 10 s, land"),
+        Maneuver("yaw", "hover, yaw +90 deg and back, a full 360 deg turn, land", _YAW),
+        Maneuver("attitude-steps", "hover, roll +10 deg and back, pitch +10 deg and back, "
+                 "land", _ATT),
+        Maneuver("flight-test", "hover, attitude steps, the yaw manoeuvre, land", _ATT + _YAW),
+    )
+}
+
+
+def get_maneuver(name: str) -> Maneuver:
+    """The manoeuvre called ``name`` (:class:`UserError` naming the known ones otherwise)."""
+    try:
+        return MANEUVERS[name]
+    except KeyError:
+        raise UserError(f"--maneuver: unknown manoeuvre {name!r}; known: "
+                        f"{', '.join(MANEUVERS)}") from None

@@ -1,0 +1,202 @@
+"""Run PX4 SITL against the bridge and fly a manoeuvre (``tiltquad-px4 sitl run``).
+
+:func:`prepare_workdir` lays out a private working folder for PX4: an ``etc/`` whose entries
+link to the build's ``etc/`` except ``init.d-posix/airframes/`` (and ``mixers/`` for a legacy
+airframe), which additionally hold our generated airframe (and its mixer), so the build folder
+is never modified.  :func:`px4_command` / :func:`px4_environment` give PX4's command line and
+environment (PX4_SYS_AUTOSTART, PX4_SIM_MODEL, instance).  Network namespace helpers let the CLI
+run everything where only loopback exists (PX4 binds its MAVLink UDP ports on 0.0.0.0).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tiltquad_px4.errors import UserError
+
+#: environment variable set inside the private network namespace
+NETNS_ENV = "TILTQUAD_SITL_NETNS"
+_AIRFRAME_NAME = re.compile(r"^(\d+)_([A-Za-z0-9_.-]+)$")
+
+
+@dataclass(frozen=True)
+class Px4Build:
+    """A PX4 SITL build: the ``bin/px4`` executable and the build's ``etc`` folder."""
+
+    binary: Path
+    etc: Path
+
+    @classmethod
+    def locate(cls, path: str | Path) -> Px4Build:
+        """From a build folder (``build/px4_sitl_default``) or its ``bin/px4``."""
+        p = Path(path).expanduser()
+        if not p.exists():
+            raise UserError(f"--px4 {path}: no such file or folder")
+        binary = p / "bin" / "px4" if p.is_dir() else p
+        if not binary.is_file():
+            raise UserError(f"--px4 {path}: no bin/px4 here; give a PX4 SITL build folder "
+                            f"(e.g. PX4-Autopilot/build/px4_sitl_default) or its bin/px4")
+        if not os.access(binary, os.X_OK):
+            raise UserError(f"--px4 {binary}: not executable")
+        etc = Path(os.path.abspath(binary)).parent.parent / "etc"
+        if not (etc / "init.d-posix").is_dir():
+            raise UserError(f"--px4 {path}: {etc}/init.d-posix is missing; is this a SITL build "
+                            f"folder (make px4_sitl)?")
+        return cls(binary, etc)
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """A PX4 airframe file ``NNNNN_name`` (number = SYS_AUTOSTART, name = PX4_SIM_MODEL)."""
+
+    path: Path
+    autostart: int
+    model: str
+    mixer: str | None          # legacy: the MIXER it sets
+
+    @classmethod
+    def read(cls, path: str | Path) -> Airframe:
+        p = Path(path)
+        if not p.is_file():
+            raise UserError(f"--airframe {path}: no such file")
+        m = _AIRFRAME_NAME.match(p.name)
+        if not m:
+            raise UserError(f"--airframe {p}: PX4 airframe files are named NNNNN_model "
+                            f"(number = SYS_AUTOSTART), e.g. 22100_tiltquad_aliv3")
+        mixer = None
+        for line in p.read_text().splitlines():
+            mm = re.match(r"\s*set\s+MIXER\s+(\S+)", line.split("#", 1)[0])
+            if mm:
+                mixer = mm[1]
+        return cls(p, int(m[1]), m[2], mixer)
+
+
+def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path) -> Path:
+    """Lay out ``workdir/etc`` (links into the build, plus our airframe/mixer); returns it."""
+    etc = workdir / "etc"
+    etc.mkdir(parents=True)
+    special = {"init.d-posix", "mixers"}
+    for entry in build.etc.iterdir():
+        if entry.name not in special:
+            (etc / entry.name).symlink_to(entry.resolve())
+    posix = etc / "init.d-posix"
+    posix.mkdir()
+    for entry in (build.etc / "init.d-posix").iterdir():
+        if entry.name != "airframes":
+            (posix / entry.name).symlink_to(entry.resolve())
+    frames = posix / "airframes"
+    frames.mkdir()
+    src_frames = build.etc / "init.d-posix" / "airframes"
+    if src_frames.is_dir():
+        for entry in src_frames.iterdir():
+            (frames / entry.name).symlink_to(entry.resolve())
+    mixers = etc / "mixers"
+    mixers.mkdir()
+    if (build.etc / "mixers").is_dir():
+        for entry in (build.etc / "mixers").iterdir():
+            (mixers / entry.name).symlink_to(entry.resolve())
+    if airframe is not None:
+        target = frames / airframe.path.name
+        if target.exists() or target.is_symlink():
+            target.unlink()
+        shutil.copyfile(airframe.path, target)
+        # PX4's CMake lists airframes for the build; the runtime script looks the file up
+        if airframe.mixer:
+            for suffix in (".main.mix", ".aux.mix"):
+                mix = airframe.path.with_name(airframe.mixer + suffix)
+                if mix.is_file():
+                    dest = mixers / mix.name
+                    if dest.exists() or dest.is_symlink():
+                        dest.unlink()
+                    shutil.copyfile(mix, dest)
+                elif suffix == ".main.mix":
+                    raise UserError(f"--airframe {airframe.path}: sets MIXER {airframe.mixer} "
+                                    f"but {mix} is missing (put the mixer next to the airframe)")
+    return etc
+
+
+def px4_command(build: Px4Build, workdir: Path, instance: int) -> list[str]:
+    """PX4's command line: daemon mode, instance, working folder, startup script, data path."""
+    return [str(build.binary), "-d", "-i", str(instance), "-w", str(workdir),
+            "-s", "etc/init.d-posix/rcS", str(workdir / "etc")]
+
+
+def px4_environment(airframe: Airframe | None, base: dict | None = None) -> dict[str, str]:
+    """Environment for PX4: PX4_SYS_AUTOSTART / PX4_SIM_MODEL from the airframe."""
+    env = dict(os.environ if base is None else base)
+    if airframe is not None:
+        env["PX4_SYS_AUTOSTART"] = str(airframe.autostart)
+        env["PX4_SIM_MODEL"] = airframe.model
+    return env
+
+
+def netns_available() -> tuple[bool, list[str], str]:
+    """Can we make a private network namespace? -> (ok, unshare prefix, reason if not)."""
+    unshare = shutil.which("unshare")
+    ip = shutil.which("ip")
+    if unshare is None:
+        return False, [], "the 'unshare' command is not installed (util-linux)"
+    if ip is None:
+        return False, [], "the 'ip' command is not installed (iproute2)"
+    for prefix in ([unshare, "-n"], [unshare, "-r", "-n"]):
+        try:
+            r = subprocess.run(prefix + [ip, "link", "set", "lo", "up"], capture_output=True,
+                               timeout=10)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            return False, [], str(exc)
+        if r.returncode == 0:
+            return True, prefix, ""
+        reason = (r.stderr.decode(errors="replace").strip().splitlines() or ["failed"])[-1]
+    return False, [], f"unshare -n failed ({reason}); needs root or unprivileged user namespaces"
+
+
+def netns_command(prefix: list[str], argv: list[str]) -> list[str]:
+    """``argv`` run inside a new network namespace whose loopback is up."""
+    return prefix + ["sh", "-c", 'ip link set lo up && exec "$@"', "sh"] + argv
+
+
+def stop_process(proc: subprocess.Popen, name: str, timeout_s: float = 10.0,
+                 progress=None) -> int | None:
+    """SIGINT (PX4 shuts down and closes its log), then SIGTERM, then SIGKILL."""
+    say = progress or (lambda m: None)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if proc.poll() is not None:
+            return proc.returncode
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            return proc.returncode
+        try:
+            return proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            say(f"{name} did not stop on {signal.Signals(sig).name}")
+    return proc.returncode
+
+
+def collect_ulogs(workdir: Path, out: Path) -> list[Path]:
+    """Copy PX4's ULog files (``log/**/*.ulg`` of the working folder) into ``out``."""
+    found = []
+    for f in sorted((workdir / "log").rglob("*.ulg")):
+        dest = out / f"px4-{f.parent.name}-{f.name}" if f.parent.name != "log" else out / f.name
+        shutil.copyfile(f, dest)
+        found.append(dest)
+    return found
+
+
+def wait_for_file(path: Path, timeout_s: float, proc: subprocess.Popen | None = None) -> bool:
+    """Wait until ``path`` exists (False on timeout or when ``proc`` died)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists():
+            return True
+        if proc is not None and proc.poll() is not None:
+            return False
+        time.sleep(0.05)
+    return False
