@@ -89,13 +89,12 @@ class MavlinkLink:
             return out
         c = self.counters
         for m in msgs:
-            mid = m.get_msgId()
-            if mid < 0:                      # MAVLink_bad_data (id -1)
+            if type(m) is mavlink2.MAVLink_unknown:   # well framed, id not in the dialect
+                c.unknown += 1
+                continue
+            if m.get_msgId() < 0:                      # MAVLink_bad_data
                 c.bad_data += 1
                 c.bad_bytes += len(m.get_msgbuf() or b"")
-                continue
-            if type(m) is mavlink2.MAVLink_unknown:
-                c.unknown += 1
                 continue
             sysid = m.get_srcSystem()
             if self.peer_system_id is None:

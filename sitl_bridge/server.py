@@ -354,6 +354,9 @@ class _Session:
             self.t_us = self.step * dt_us
             sample = feed.sample(plant, self.t_us)
             self._send(feed.encode(link, plant, sample))
+            record = rec is not None and self.step % every == 0
+            if record:
+                self._record(sample, nm)
             self._poll(0.0)
             waited = 0.0
             if lockstep and policy.must_wait(self.t_us):
@@ -363,6 +366,10 @@ class _Session:
                     if left <= 0:
                         self.summary.stalls += 1
                         stall = LockstepStall(self.step, self.t_us, timeout)
+                        if record:
+                            rec.write("/bridge/lockstep", self.t_us / 1e6, {
+                                "step": self.step, "sim_time_us": self.t_us,
+                                "wall_wait_s": timeout, "replies": policy.replies})
                         if cfg.stall_action == "error":
                             raise stall
                         self.bridge.progress(f"{stall}; free-running until PX4 answers")
@@ -377,8 +384,10 @@ class _Session:
                     if left <= 0:
                         break
                     self._poll(left)
-            if rec is not None and self.step % every == 0:
-                self._record(sample, waited, nm)
+            if record:
+                rec.write("/bridge/lockstep", self.t_us / 1e6, {
+                    "step": self.step, "sim_time_us": self.t_us, "wall_wait_s": waited,
+                    "replies": policy.replies})
             now = time.monotonic()
             if now - last_progress >= 5.0:
                 last_progress = now
@@ -388,7 +397,7 @@ class _Session:
                     f"{policy.replies} replies, armed={self.actuators.armed}, "
                     f"z={plant.position[2]:+.2f} m")
 
-    def _record(self, s, waited: float, nm: int) -> None:
+    def _record(self, s, nm: int) -> None:
         rec = self.rec
         plant = self.plant
         t = s.time_us / 1e6
@@ -413,5 +422,3 @@ class _Session:
                 "lat_deg": g.latitude_deg, "lon_deg": g.longitude_deg, "alt_m": g.altitude_m,
                 "vn": g.velocity_ned[0], "ve": g.velocity_ned[1], "vd": g.velocity_ned[2],
                 "fix_type": 3 if s.time_us >= self.feed.gps_fix_delay_us else 0})
-        rec.write("/bridge/lockstep", t, {"step": self.step, "sim_time_us": s.time_us,
-                                          "wall_wait_s": waited, "replies": self.policy.replies})
