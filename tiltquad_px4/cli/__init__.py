@@ -16,6 +16,7 @@ from tiltquad_px4.errors import UserError
 #: command groups, in the order ``--help`` lists them
 GROUPS = [
     "model",
+    "mixer",
 ]
 
 

@@ -1,0 +1,229 @@
+"""``tiltquad-px4 mixer``: check, evaluate, show, compare and generate PX4 mixer files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from tiltquad_px4.errors import UserError
+from tiltquad_px4.px4.mixer_compare import compare, format_comparison
+from tiltquad_px4.px4.mixer_file import (
+    MixerFileError,
+    SimpleMixer,
+    control_name,
+    pwm_exact,
+    pwm_from_output,
+    read_mixer_file,
+)
+
+
+def register(sub: Any) -> None:
+    mixer = sub.add_parser("mixer", help="PX4 legacy mixer files: check, eval, show, compare, "
+                           "and generate mixers and airframes from a vehicle")
+    msub = mixer.add_subparsers(dest="command", metavar="SUBCOMMAND")
+    msub.required = True
+
+    p = msub.add_parser("check", help="check mixer files as PX4 parses them (exit 0 if valid, "
+                        "else FILE:LINE: message and exit 2)")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--quiet", action="store_true", help="print nothing for valid files")
+    p.set_defaults(func=cmd_check)
+
+    p = msub.add_parser("eval", help="evaluate a mixer file for given controls: outputs in "
+                        "-1..1 and PWM in us")
+    p.add_argument("file", metavar="FILE")
+    for name, text in (("roll", "roll torque command, -1..1"),
+                       ("pitch", "pitch torque command, -1..1"),
+                       ("yaw", "yaw torque command, -1..1"),
+                       ("thrust", "thrust command, 0..1")):
+        p.add_argument(f"--{name}", type=float, default=0.0, metavar=name[0].upper(),
+                       help=f"{text} (control group 0; default 0)")
+    p.add_argument("--control", action="append", default=[], metavar="G:I=V",
+                   help="any other control input, e.g. 3:5=0.2 for RC AUX1 (repeatable)")
+    p.add_argument("--pwm-min", default="1000", metavar="US[,US...]",
+                   help="PWM_MIN, one value or one per output (default 1000)")
+    p.add_argument("--pwm-max", default="2000", metavar="US[,US...]",
+                   help="PWM_MAX, one value or one per output (default 2000)")
+    p.add_argument("--pwm-disarmed", default="900", metavar="US[,US...]",
+                   help="PWM sent for a null (Z:) mixer output (default 900)")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_eval)
+
+    p = msub.add_parser("show", help="table of coefficients per output and control")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_show)
+
+    p = msub.add_parser("compare", help="two mixer files side by side, with each difference "
+                        "explained")
+    p.add_argument("a", metavar="A")
+    p.add_argument("b", metavar="B")
+    p.add_argument("--all", action="store_true", help="list equal coefficients too")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_compare)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    failed = False
+    for path in args.files:
+        try:
+            mf = read_mixer_file(path)
+        except MixerFileError as exc:
+            for d in exc.diagnostics:
+                print(str(d), file=sys.stderr)
+            failed = True
+            continue
+        except UserError as exc:
+            print(str(exc), file=sys.stderr)
+            failed = True
+            continue
+        for w in mf.warnings:
+            print(f"{w.path}:{w.line}: warning: {w.message}", file=sys.stderr)
+        if not args.quiet:
+            kinds = [m.kind for m in mf.mixers]
+            print(f"{path}: ok: {mf.n_outputs} outputs ({kinds.count('simple')} summing, "
+                  f"{kinds.count('null')} null), {mf.load_bytes} of 2047 bytes")
+    return 2 if failed else 0
+
+
+def _per_output(text: str, n: int, name: str) -> list[int]:
+    try:
+        vals = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise UserError(f"--{name}: expected integers in us, got '{text}'") from None
+    if len(vals) == 1:
+        return vals * n
+    if len(vals) != n:
+        raise UserError(f"--{name}: give one value or {n} (one per output), got {len(vals)}")
+    return vals
+
+
+def _controls(args: argparse.Namespace) -> dict[tuple[int, int], float]:
+    ctl = {(0, 0): args.roll, (0, 1): args.pitch, (0, 2): args.yaw, (0, 3): args.thrust}
+    for spec in args.control:
+        try:
+            key, val = spec.split("=")
+            g, i = key.split(":")
+            ctl[(int(g), int(i))] = float(val)
+        except ValueError:
+            raise UserError(f"--control: expected G:I=V (e.g. 3:5=0.2), got '{spec}'") from None
+    for k, v in ctl.items():
+        if not math.isfinite(v):
+            raise UserError(f"control {control_name(*k)}: not a finite number")
+    return ctl
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    mf = read_mixer_file(args.file)
+    ctl = _controls(args)
+    values = mf.evaluate(ctl)
+    n = len(values)
+    lo = _per_output(args.pwm_min, n, "pwm-min")
+    hi = _per_output(args.pwm_max, n, "pwm-max")
+    dis = _per_output(args.pwm_disarmed, n, "pwm-disarmed")
+    outs = []
+    for i, v in enumerate(values):
+        outs.append({"output": i + 1, "label": mf.output_label(i), "line": mf.mixers[i].line,
+                     "value": None if math.isnan(v) else v,
+                     "pwm": pwm_from_output(v, lo[i], hi[i], dis[i]),
+                     "pwm_exact": None if math.isnan(v) else pwm_exact(v, lo[i], hi[i])})
+    if args.json:
+        json.dump({"file": args.file,
+                   "controls": {control_name(*k): v for k, v in sorted(ctl.items())},
+                   "outputs": outs}, sys.stdout, indent=2)
+        print()
+        return 0
+    print(f"{args.file}: " + ", ".join(f"{control_name(*k)} {v:g}" for k, v in sorted(ctl.items())))
+    rows = [[str(o["output"]), o["label"],
+             "null" if o["value"] is None else f"{o['value']:+.4f}", str(o["pwm"]),
+             "-" if o["pwm_exact"] is None else f"{o['pwm_exact']:.2f}"] for o in outs]
+    print(_table(rows, ["out", "label", "value", "pwm_us", "exact_us"]))
+    return 0
+
+
+def _cell(m: SimpleMixer, g: int, i: int) -> str:
+    parts = []
+    for c in m.inputs:
+        if (c.group, c.index) != (g, i):
+            continue
+        s = c.scaler
+        neg, pos, off, lower, upper = s.values
+        t = f"{pos:+.4f}" if s.negative == s.positive else f"{neg:+.4f}/{pos:+.4f}"
+        if s.offset:
+            t += f" off {off:+.4f}"
+        if (s.lower, s.upper) != (-10000, 10000):
+            t += f" [{lower:+.2f},{upper:+.2f}]"
+        parts.append(t)
+    return " + ".join(parts) if parts else "."
+
+
+def _o_cell(m: SimpleMixer) -> str:
+    o = m.output
+    if o.line is None:
+        return "default"
+    neg, pos, off, lower, upper = o.values
+    t = f"{pos:+.4f}" if o.negative == o.positive else f"{neg:+.4f}/{pos:+.4f}"
+    if o.offset:
+        t += f" off {off:+.4f}"
+    if (o.lower, o.upper) != (-10000, 10000):
+        t += f" [{lower:+.2f},{upper:+.2f}]"
+    return t
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    mf = read_mixer_file(args.file)
+    used = mf.controls_used()
+    if args.json:
+        outs = []
+        for i, m in enumerate(mf.mixers):
+            item: dict[str, Any] = {"output": i + 1, "label": mf.output_label(i),
+                                    "line": m.line, "kind": m.kind}
+            if isinstance(m, SimpleMixer):
+                item["output_scaler"] = dict(zip(("negative", "positive", "offset", "lower",
+                                                  "upper"), m.output.values))
+                item["inputs"] = [{"group": c.group, "index": c.index, "control": c.name,
+                                   **dict(zip(("negative", "positive", "offset", "lower",
+                                               "upper"), c.scaler.values))} for c in m.inputs]
+            outs.append(item)
+        json.dump({"file": args.file, "outputs": outs}, sys.stdout, indent=2)
+        print()
+        return 0
+    header = ["out", "label", "O:"] + [control_name(*k) for k in used]
+    rows = []
+    for i, m in enumerate(mf.mixers):
+        if isinstance(m, SimpleMixer):
+            rows.append([str(i + 1), mf.output_label(i), _o_cell(m)]
+                        + [_cell(m, g, j) for g, j in used])
+        else:
+            rows.append([str(i + 1), mf.output_label(i), m.kind] + [""] * len(used))
+    print(f"{args.file}: {mf.n_outputs} outputs; coefficients = positive scale (negative/positive "
+          "when they differ), '.' = not read")
+    print(_table(rows, header))
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    a, b = read_mixer_file(args.a), read_mixer_file(args.b)
+    c = compare(a, b)
+    if args.json:
+        json.dump({"a": args.a, "b": args.b, "notes": list(c.notes),
+                   "coefficients": [{"output": k.output, "control": k.name,
+                                     "group": k.control[0], "index": k.control[1],
+                                     "a": k.a, "b": k.b, "differs": k.differs,
+                                     "explanation": k.explanation} for k in c.coefficients]},
+                  sys.stdout, indent=2)
+        print()
+        return 0
+    print(format_comparison(c, show_all=args.all))
+    return 0
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+    out = ["  ".join(h.ljust(w) for h, w in zip(header, widths)),
+           "  ".join("-" * w for w in widths)]
+    out += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join(out)
