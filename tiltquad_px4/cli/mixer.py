@@ -9,6 +9,7 @@ import sys
 from typing import Any
 
 from tiltquad_px4.errors import UserError
+from tiltquad_px4.px4.generate import LAYOUTS, PX4_TARGETS, generate
 from tiltquad_px4.px4.mixer_compare import compare, format_comparison
 from tiltquad_px4.px4.mixer_file import (
     MixerFileError,
@@ -64,6 +65,24 @@ def register(sub: Any) -> None:
     p.add_argument("--all", action="store_true", help="list equal coefficients too")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_compare)
+
+    p = msub.add_parser("generate", help="PX4 mixers, airframes and a .params file from a "
+                        "vehicle's hover allocation")
+    p.add_argument("--vehicle", default="aliv3", metavar="aliv3|FILE",
+                   help="built-in vehicle name or vehicle TOML file (default: aliv3)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder; files go to DIR/mixers/ and DIR/airframes/")
+    p.add_argument("--px4", choices=PX4_TARGETS, default="both",
+                   help="legacy (<= v1.13 mixers + airframes), modern (>= v1.14 control "
+                   "allocation airframes + .params) or both (default)")
+    p.add_argument("--layout", choices=LAYOUTS, default="main4+aux4",
+                   help="legacy outputs: motors on MAIN and servos on AUX (default), or all on "
+                   "MAIN1-8 in one mixer (legacy SITL)")
+    p.add_argument("--mixer-name", default="tilt_quad", metavar="NAME",
+                   help="legacy mixer base name, NAME.main.mix (default tilt_quad)")
+    p.add_argument("--lateral-forces", action="store_true",
+                   help="also hold the tilts' lateral forces Fx, Fy at zero in the allocation")
+    p.set_defaults(func=cmd_generate)
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -218,6 +237,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print()
         return 0
     print(format_comparison(c, show_all=args.all))
+    return 0
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    paths = generate(args.vehicle, args.out, px4=args.px4, layout=args.layout,
+                     mixer_name=args.mixer_name, lateral=args.lateral_forces)
+    for p in paths:
+        print(p)
     return 0
 
 
