@@ -219,3 +219,33 @@ def test_legacy_airframe_in_the_style_of_appendix_a1(out):
         assert re.search(rf"^{line}$", text, re.M)
     sitl = (out / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3").read_text()
     assert re.search(r"^set MIXER tilt_quad_main8$", sitl, re.M) and "MIXER_AUX" not in sitl
+
+
+def test_vehicle_with_all_rotors_tilting_about_y_gives_sensible_files(tmp_path):
+    from tiltquad_px4.vehicle import load_vehicle
+
+    spec = str(DATA / "quad_all_tilt_y.toml")
+    v = load_vehicle(spec)
+    paths = generate(spec, tmp_path, px4="both")
+    paths += generate(spec, tmp_path, px4="legacy", layout="main8")
+    names = sorted(str(p.relative_to(tmp_path)) for p in paths)
+    assert "airframes/init.d-posix/airframes/14100_quad_all_tilt_y" in names
+    assert "airframes/quad_all_tilt_y.params" in names
+    main = read_mixer_file(tmp_path / "mixers" / "tilt_quad.main.mix")
+    aux = read_mixer_file(tmp_path / "mixers" / "tilt_quad.aux.mix")
+    assert main.n_outputs == 4 and aux.n_outputs == 4
+    assert aux.output_label(1) == "AUX2 tilt2 (tilts rotor 2 about y)"
+    lin = linearize(v)
+    files = [tmp_path / "mixers" / "tilt_quad.main.mix", tmp_path / "mixers" / "tilt_quad.aux.mix"]
+    t0 = (lin.trim.pwm[0] - 1000.0) / 1000.0
+    base = _wrench(files, lin.effectiveness, {T: t0})
+    for k, axis in enumerate((R, P, Y)):
+        w = (_wrench(files, lin.effectiveness, {T: t0, axis: 0.05}) - base) / 0.05
+        others = [abs(w[j]) for j in range(3) if j != k]
+        assert w[k] > 0 and max(others) < 0.05 * w[k]
+    # yaw by the side rotors' opposite tilts about y
+    s = [gains(x) for x in aux.mixers]
+    assert s[1][Y] * s[3][Y] < 0
+    mix = px4_custom_mix(read_params(tmp_path / "airframes" / "quad_all_tilt_y.params"))
+    ours = allocate_px4_custom(v, allocate(v)).matrix
+    assert np.allclose(np.c_[mix[:, 0:3], -mix[:, 5]], ours, atol=1.5e-3)
