@@ -70,7 +70,10 @@ def test_eval_json_outputs_and_pwm(capsys):
     # motor 2 = 0.713*0.2 + 0.06*0.3 + 0.6 = 0.7606 -> 1880.3 us -> 1880
     assert outs[1]["value"] == pytest.approx(0.7606, abs=1e-6)
     assert outs[1]["pwm"] == 1880 and outs[1]["pwm_exact"] == pytest.approx(1880.3, abs=1e-3)
-    assert set(outs[0]) == {"output", "label", "line", "value", "pwm", "pwm_exact"}
+    assert set(outs[0]) == {"output", "label", "line", "kind", "value", "pwm", "pwm_exact", "hil"}
+    # legacy simulator link: motors (pwm - 1000) / 1000, servos (pwm - 1500) / 500
+    assert [o["kind"] for o in outs] == ["motor"] * 4 + ["servo"] * 4
+    assert outs[1]["hil"] == pytest.approx(0.880) and outs[6]["hil"] == pytest.approx(-0.116)
 
 
 def test_eval_text_rc_passthrough_and_per_output_limits(capsys):

@@ -50,6 +50,9 @@ def register(sub: Any) -> None:
                    help="PWM_MAX, one value or one per output (default 2000)")
     p.add_argument("--pwm-disarmed", default="900", metavar="US[,US...]",
                    help="PWM sent for a null (Z:) mixer output (default 900)")
+    p.add_argument("--motors", type=int, default=None, metavar="N",
+                   help="the first N outputs are motors (default: the outputs that read the "
+                   "thrust control); sets the 'hil' value the legacy simulator link sends")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_eval)
 
@@ -108,6 +111,14 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
+def hil_value(pwm: int, motor: bool) -> float:
+    """What legacy PX4 SITL/HITL sends in HIL_ACTUATOR_CONTROLS for this PWM (motors
+    (pwm - 1000) / 1000 in 0..1, other channels (pwm - 1500) / 500 in -1..1)."""
+    if motor:
+        return min(1.0, max(0.0, (pwm - 1000) / 1000))
+    return min(1.0, max(-1.0, (pwm - 1500) / 500))
+
+
 def _per_output(text: str, n: int, name: str) -> list[int]:
     try:
         vals = [int(x) for x in text.split(",")]
@@ -143,12 +154,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
     lo = _per_output(args.pwm_min, n, "pwm-min")
     hi = _per_output(args.pwm_max, n, "pwm-max")
     dis = _per_output(args.pwm_disarmed, n, "pwm-disarmed")
+    if args.motors is None:
+        motor = [isinstance(m, SimpleMixer) and any((c.group, c.index) == (0, 3)
+                                                     for c in m.inputs) for m in mf.mixers]
+    elif not 0 <= args.motors <= n:
+        raise UserError(f"--motors: expected 0..{n}, got {args.motors}")
+    else:
+        motor = [i < args.motors for i in range(n)]
     outs = []
     for i, v in enumerate(values):
+        pwm = pwm_from_output(v, lo[i], hi[i], dis[i])
         outs.append({"output": i + 1, "label": mf.output_label(i), "line": mf.mixers[i].line,
+                     "kind": "motor" if motor[i] else "servo",
                      "value": None if math.isnan(v) else v,
-                     "pwm": pwm_from_output(v, lo[i], hi[i], dis[i]),
-                     "pwm_exact": None if math.isnan(v) else pwm_exact(v, lo[i], hi[i])})
+                     "pwm": pwm,
+                     "pwm_exact": None if math.isnan(v) else pwm_exact(v, lo[i], hi[i]),
+                     "hil": hil_value(pwm, motor[i])})
     if args.json:
         json.dump({"file": args.file,
                    "controls": {control_name(*k): v for k, v in sorted(ctl.items())},
@@ -156,10 +177,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print()
         return 0
     print(f"{args.file}: " + ", ".join(f"{control_name(*k)} {v:g}" for k, v in sorted(ctl.items())))
-    rows = [[str(o["output"]), o["label"],
+    rows = [[str(o["output"]), o["label"], o["kind"],
              "null" if o["value"] is None else f"{o['value']:+.4f}", str(o["pwm"]),
-             "-" if o["pwm_exact"] is None else f"{o['pwm_exact']:.2f}"] for o in outs]
-    print(_table(rows, ["out", "label", "value", "pwm_us", "exact_us"]))
+             "-" if o["pwm_exact"] is None else f"{o['pwm_exact']:.2f}", f"{o['hil']:+.3f}"]
+            for o in outs]
+    print(_table(rows, ["out", "label", "kind", "value", "pwm_us", "exact_us", "hil"]))
     return 0
 
 
