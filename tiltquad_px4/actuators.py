@@ -1,8 +1,10 @@
 """Actuator models: motor + ESC (eq. 2.3.4), tilt servo (eq. 2.3.5), propeller (eqs. 2.3.10-11).
 
-The per-step kernels are numba-compiled and work on packed parameter rows (see
-:func:`motor_row` and :func:`servo_row`) so that the plant step can call them; each has a
-plain-Python twin for single values (``steady_*``) used by trim and tests.
+The command kernels (saturation, dead zone/band, integer PWM, static gain) are numba-compiled
+and work on packed parameter rows (see :func:`motor_row` and :func:`servo_row`) so that the
+plant step can call them; the first-order lags themselves are part of the plant's state
+derivative (``dynamics._rhs``). Plain-Python twins for single values (``steady_*``) serve
+trim and tests.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ def servo_row(s: Servo) -> np.ndarray:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def quantise_pwm(pwm: float, lo: float, hi: float, resolution: float) -> float:
     """Saturate to [lo, hi], then round to the PWM resolution (section 2.7.1)."""
     if pwm != pwm:  # NaN: treat as the lowest command
@@ -50,7 +52,7 @@ def quantise_pwm(pwm: float, lo: float, hi: float, resolution: float) -> float:
     return pwm
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def motor_speed_command(pwm: float, row: np.ndarray) -> float:
     """Steady-state speed (rad/s) for a PWM command: saturation, dead zone, integer PWM,
     then the static gain of eq. 2.3.4, w = Kd (PWM - PWM_zero)."""
@@ -61,13 +63,7 @@ def motor_speed_command(pwm: float, row: np.ndarray) -> float:
     return w if w > 0.0 else 0.0
 
 
-@njit(cache=True)
-def motor_speed_rate(w: float, w_cmd: float, row: np.ndarray) -> float:
-    """dw/dt of the first-order motor, eq. 2.3.4: (w_cmd - w) / tau."""
-    return (w_cmd - w) / row[M_TAU]
-
-
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def servo_hold(pwm: float, held: float, row: np.ndarray) -> float:
     """The PWM the servo acts on: saturated, integer, and unchanged while the new command
     stays within the dead band of the held one (section 2.7.2)."""
@@ -77,7 +73,7 @@ def servo_hold(pwm: float, held: float, row: np.ndarray) -> float:
     return held
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def servo_angle_target(held: float, row: np.ndarray) -> float:
     """Steady-state tilt angle (rad) of eq. 2.3.5: Ks (PWM - trim), limited to the range."""
     a = row[S_GAIN] * (held - row[S_TRIM])
@@ -86,17 +82,6 @@ def servo_angle_target(held: float, row: np.ndarray) -> float:
     if a > row[S_AMAX]:
         return row[S_AMAX]
     return a
-
-
-@njit(cache=True)
-def servo_angle_rate(a: float, a_target: float, row: np.ndarray) -> float:
-    """d(angle)/dt: first order, eq. 2.3.5, limited to the datasheet speed."""
-    r = (a_target - a) / row[S_TAU]
-    if r > row[S_RATE]:
-        return row[S_RATE]
-    if r < -row[S_RATE]:
-        return -row[S_RATE]
-    return r
 
 
 def thrust(prop: Propeller, w: float | np.ndarray) -> float | np.ndarray:

@@ -19,10 +19,11 @@ import numpy as np
 from numba import njit
 
 from tiltquad_px4.actuators import (
+    M_TAU,
+    S_RATE,
+    S_TAU,
     motor_row,
     motor_speed_command,
-    motor_speed_rate,
-    servo_angle_rate,
     servo_angle_target,
     servo_hold,
     servo_row,
@@ -80,78 +81,66 @@ class PlantArrays:
 # --------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True)
-def _rotate_about(axis: np.ndarray, angle: float, v: np.ndarray, out: np.ndarray) -> None:
-    """Rodrigues' rotation of v about the unit ``axis`` by ``angle`` (right hand)."""
+@njit(cache=True, inline='always')
+def _rotate_about(kx: float, ky: float, kz: float, angle: float, vx: float, vy: float,
+                  vz: float) -> tuple[float, float, float]:
+    """Rodrigues' rotation of v about the unit axis k by ``angle`` (right hand)."""
     c = math.cos(angle)
     s = math.sin(angle)
-    kx, ky, kz = axis[0], axis[1], axis[2]
-    dot = kx * v[0] + ky * v[1] + kz * v[2]
-    cx = ky * v[2] - kz * v[1]
-    cy = kz * v[0] - kx * v[2]
-    cz = kx * v[1] - ky * v[0]
-    out[0] = v[0] * c + cx * s + kx * dot * (1.0 - c)
-    out[1] = v[1] * c + cy * s + ky * dot * (1.0 - c)
-    out[2] = v[2] * c + cz * s + kz * dot * (1.0 - c)
+    dot = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
+    return (vx * c + (ky * vz - kz * vy) * s + kx * dot,
+            vy * c + (kz * vx - kx * vz) * s + ky * dot,
+            vz * c + (kx * vy - ky * vx) * s + kz * dot)
 
 
-@njit(cache=True)
-def _thrust_direction(row: np.ndarray, alpha: np.ndarray, out: np.ndarray) -> None:
-    """Unit-thrust direction of one rotor in body axes for the servo angles ``alpha``.
+@njit(cache=True, inline='always')
+def _thrust_direction(rotors: np.ndarray, i: int, alpha: np.ndarray,
+                      a0: int) -> tuple[float, float, float]:
+    """Unit-thrust direction of rotor ``i`` in body axes; servo j's angle is alpha[a0 + j].
 
     "thesis": eq. 2.5.14, (-s(theta) c(phi), s(phi) c(theta), -c(theta) c(phi));
     "gimbal": R(axis_1, a_1) R(axis_2, a_2) thrust_axis (first tilt outer).
     """
-    model = int(row[R_MODEL])
-    if model == TILT_NONE:
-        out[0] = row[R_AX0]
-        out[1] = row[R_AX0 + 1]
-        out[2] = row[R_AX0 + 2]
-    elif model == TILT_THESIS:
-        phi = alpha[int(row[R_SERVO0])]
-        th = alpha[int(row[R_SERVO1])]
-        out[0] = -math.sin(th) * math.cos(phi)
-        out[1] = math.sin(phi) * math.cos(th)
-        out[2] = -math.cos(th) * math.cos(phi)
-    else:
-        tmp = np.empty(3)
-        out[0] = row[R_AX0]
-        out[1] = row[R_AX0 + 1]
-        out[2] = row[R_AX0 + 2]
-        for k in range(int(row[R_NTILT]) - 1, -1, -1):
-            a = alpha[int(row[R_SERVO0 + k])]
-            _rotate_about(row[R_TAX0 + 3 * k : R_TAX0 + 3 * k + 3], a, out, tmp)
-            out[0] = tmp[0]
-            out[1] = tmp[1]
-            out[2] = tmp[2]
+    model = int(rotors[i, R_MODEL])
+    if model == TILT_THESIS:
+        phi = alpha[a0 + int(rotors[i, R_SERVO0])]
+        th = alpha[a0 + int(rotors[i, R_SERVO1])]
+        cf = math.cos(phi)
+        ct = math.cos(th)
+        return -math.sin(th) * cf, math.sin(phi) * ct, -ct * cf
+    nx, ny, nz = rotors[i, R_AX0], rotors[i, R_AX0 + 1], rotors[i, R_AX0 + 2]
+    if model == TILT_GIMBAL:
+        for k in range(int(rotors[i, R_NTILT]) - 1, -1, -1):
+            o = R_TAX0 + 3 * k
+            nx, ny, nz = _rotate_about(rotors[i, o], rotors[i, o + 1], rotors[i, o + 2],
+                                       alpha[a0 + int(rotors[i, R_SERVO0 + k])], nx, ny, nz)
+    return nx, ny, nz
 
 
-@njit(cache=True)
-def _wrench(rotors: np.ndarray, omega: np.ndarray, alpha: np.ndarray,
-            force: np.ndarray, moment: np.ndarray) -> None:
-    """Body force and moment of all rotors (eqs. 2.4.1, 2.5.14, 2.5.16).
+@njit(cache=True, inline='always')
+def _wrench(rotors: np.ndarray, x: np.ndarray, w0: int,
+            a0: int) -> tuple[float, float, float, float, float, float]:
+    """Body force and moment (fx, fy, fz, mx, my, mz) of all rotors (eqs. 2.4.1, 2.5.14,
+    2.5.16); motor i's speed is x[w0 + i], servo j's angle x[a0 + j].
 
     Each rotor adds T n and r x (T n), plus its reaction torque -spin Q n, which turns with
     the rotor (spin +1 ccw seen from above, -1 cw).
     """
-    n = np.empty(3)
-    force[:] = 0.0
-    moment[:] = 0.0
+    fx = fy = fz = mx = my = mz = 0.0
     for i in range(rotors.shape[0]):
-        row = rotors[i]
-        w = omega[i]
-        t = row[R_KT] * w * w
-        q = row[R_KQ] * w * w
-        _thrust_direction(row, alpha, n)
-        fx, fy, fz = t * n[0], t * n[1], t * n[2]
-        rx, ry, rz = row[R_POS], row[R_POS + 1], row[R_POS + 2]
-        force[0] += fx
-        force[1] += fy
-        force[2] += fz
-        s = -row[R_SPIN] * q
-        moment[0] += ry * fz - rz * fy + s * n[0]
-        moment[1] += rz * fx - rx * fz + s * n[1]
-        moment[2] += rx * fy - ry * fx + s * n[2]
+        w2 = x[w0 + i] * x[w0 + i]
+        t = rotors[i, R_KT] * w2
+        s = -rotors[i, R_SPIN] * rotors[i, R_KQ] * w2
+        nx, ny, nz = _thrust_direction(rotors, i, x, a0)
+        tx, ty, tz = t * nx, t * ny, t * nz
+        rx, ry, rz = rotors[i, R_POS], rotors[i, R_POS + 1], rotors[i, R_POS + 2]
+        fx += tx
+        fy += ty
+        fz += tz
+        mx += ry * tz - rz * ty + s * nx
+        my += rz * tx - rx * tz + s * ny
+        mz += rx * ty - ry * tx + s * nz
+    return fx, fy, fz, mx, my, mz
 
 
 @njit(cache=True)
@@ -168,89 +157,91 @@ def _rotation(qw: float, qx: float, qy: float, qz: float, r: np.ndarray) -> None
     r[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _rhs(x: np.ndarray, w_cmd: np.ndarray, a_tgt: np.ndarray, body: np.ndarray,
          rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, dx: np.ndarray) -> None:
     """State derivative: eqs. 2.5.10, 2.5.15, 2.5.17 (quaternion kinematics), 2.3.4, 2.3.5."""
     nm = rotors.shape[0]
     ns = servos.shape[0]
-    omega = x[13 : 13 + nm]
-    alpha = x[13 + nm : 13 + nm + ns]
-    f = np.empty(3)
-    m = np.empty(3)
-    _wrench(rotors, omega, alpha, f, m)
+    fx, fy, fz, mx, my, mz = _wrench(rotors, x, 13, 13 + nm)
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    r = np.empty((3, 3))
-    _rotation(qw, qx, qy, qz, r)
-    mass = body[B_M]
+    inv_m = 1.0 / body[B_M]
     dx[0] = x[3]
     dx[1] = x[4]
     dx[2] = x[5]
-    dx[3] = (r[0, 0] * f[0] + r[0, 1] * f[1] + r[0, 2] * f[2]) / mass
-    dx[4] = (r[1, 0] * f[0] + r[1, 1] * f[1] + r[1, 2] * f[2]) / mass
-    dx[5] = (r[2, 0] * f[0] + r[2, 1] * f[1] + r[2, 2] * f[2]) / mass + body[B_G]
+    # R F / m + g (eq. 2.5.15), R from the quaternion
+    dx[3] = ((1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy
+             + 2.0 * (qx * qz + qw * qy) * fz) * inv_m
+    dx[4] = (2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy
+             + 2.0 * (qy * qz - qw * qx) * fz) * inv_m
+    dx[5] = (2.0 * (qx * qz - qw * qy) * fx + 2.0 * (qy * qz + qw * qx) * fy
+             + (1.0 - 2.0 * (qx * qx + qy * qy)) * fz) * inv_m + body[B_G]
     p, q, rr = x[10], x[11], x[12]
     dx[6] = 0.5 * (-qx * p - qy * q - qz * rr)
     dx[7] = 0.5 * (qw * p + qy * rr - qz * q)
     dx[8] = 0.5 * (qw * q + qz * p - qx * rr)
     dx[9] = 0.5 * (qw * rr + qx * q - qy * p)
-    ii = body[B_I : B_I + 9]
-    hx = ii[0] * p + ii[1] * q + ii[2] * rr
-    hy = ii[3] * p + ii[4] * q + ii[5] * rr
-    hz = ii[6] * p + ii[7] * q + ii[8] * rr
+    hx = body[B_I] * p + body[B_I + 1] * q + body[B_I + 2] * rr
+    hy = body[B_I + 3] * p + body[B_I + 4] * q + body[B_I + 5] * rr
+    hz = body[B_I + 6] * p + body[B_I + 7] * q + body[B_I + 8] * rr
     # Euler: I w' = M - w x (I w)   (eq. 2.5.17)
-    ex = m[0] - (q * hz - rr * hy)
-    ey = m[1] - (rr * hx - p * hz)
-    ez = m[2] - (p * hy - q * hx)
-    iv = body[B_IINV : B_IINV + 9]
-    dx[10] = iv[0] * ex + iv[1] * ey + iv[2] * ez
-    dx[11] = iv[3] * ex + iv[4] * ey + iv[5] * ez
-    dx[12] = iv[6] * ex + iv[7] * ey + iv[8] * ez
-    for i in range(nm):
-        dx[13 + i] = motor_speed_rate(omega[i], w_cmd[i], motors[i])
-    for j in range(ns):
-        dx[13 + nm + j] = servo_angle_rate(alpha[j], a_tgt[j], servos[j])
-        dx[13 + nm + ns + j] = 0.0
+    ex = mx - (q * hz - rr * hy)
+    ey = my - (rr * hx - p * hz)
+    ez = mz - (p * hy - q * hx)
+    iv = B_IINV
+    dx[10] = body[iv] * ex + body[iv + 1] * ey + body[iv + 2] * ez
+    dx[11] = body[iv + 3] * ex + body[iv + 4] * ey + body[iv + 5] * ez
+    dx[12] = body[iv + 6] * ex + body[iv + 7] * ey + body[iv + 8] * ez
+    for i in range(nm):  # eq. 2.3.4
+        dx[13 + i] = (w_cmd[i] - x[13 + i]) / motors[i, M_TAU]
+    for j in range(ns):  # eq. 2.3.5 with the rate limit
+        k = 13 + nm + j
+        rate = (a_tgt[j] - x[k]) / servos[j, S_TAU]
+        lim = servos[j, S_RATE]
+        dx[k] = lim if rate > lim else (-lim if rate < -lim else rate)
+        dx[k + ns] = 0.0
+
+
+#: rows of the step workspace: k1, k2, k3, k4, trial state, motor/servo commands
+WS_ROWS = 6
 
 
 @njit(cache=True)
 def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: np.ndarray,
-          motors: np.ndarray, servos: np.ndarray, acc: np.ndarray) -> None:
+          motors: np.ndarray, servos: np.ndarray, acc: np.ndarray, ws: np.ndarray) -> None:
     """One plant step in place: actuator inputs, RK4, renormalise, ground contact.
 
     ``acc`` receives the mean NED acceleration (3) and body angular acceleration (3) over
-    the step, ground reaction included.
+    the step, ground reaction included. ``ws`` is a (WS_ROWS, n_state) workspace.
     """
     nm = rotors.shape[0]
     ns = servos.shape[0]
     n = x.shape[0]
-    w_cmd = np.empty(nm)
-    a_tgt = np.empty(ns)
+    k1, k2, k3, k4, xt, cmd = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
+    w_cmd = cmd[0:nm]
+    a_tgt = cmd[nm : nm + ns]
     for i in range(nm):
         w_cmd[i] = motor_speed_command(pwm[i], motors[i])
     hb = 13 + nm + ns
     for j in range(ns):
         x[hb + j] = servo_hold(pwm[nm + j], x[hb + j], servos[j])
         a_tgt[j] = servo_angle_target(x[hb + j], servos[j])
-    v0 = x[3:6].copy()
-    w0 = x[10:13].copy()
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    xt = np.empty(n)
+    v0x, v0y, v0z = x[3], x[4], x[5]
+    w0x, w0y, w0z = x[10], x[11], x[12]
     _rhs(x, w_cmd, a_tgt, body, rotors, motors, servos, k1)
+    h = 0.5 * dt
     for i in range(n):
-        xt[i] = x[i] + 0.5 * dt * k1[i]
+        xt[i] = x[i] + h * k1[i]
     _rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k2)
     for i in range(n):
-        xt[i] = x[i] + 0.5 * dt * k2[i]
+        xt[i] = x[i] + h * k2[i]
     _rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k3)
     for i in range(n):
         xt[i] = x[i] + dt * k3[i]
     _rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k4)
+    c = dt / 6.0
     for i in range(n):
-        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        x[i] += c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
     for i in range(6, 10):
         x[i] /= qn
@@ -258,12 +249,16 @@ def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: n
         if x[i] < 0.0:
             x[i] = 0.0
     _ground_contact(x)
-    for i in range(3):
-        acc[i] = (x[3 + i] - v0[i]) / dt
-        acc[3 + i] = (x[10 + i] - w0[i]) / dt
+    inv = 1.0 / dt
+    acc[0] = (x[3] - v0x) * inv
+    acc[1] = (x[4] - v0y) * inv
+    acc[2] = (x[5] - v0z) * inv
+    acc[3] = (x[10] - w0x) * inv
+    acc[4] = (x[11] - w0y) * inv
+    acc[5] = (x[12] - w0z) * inv
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _ground_contact(x: np.ndarray) -> None:
     """Ground at z = 0 (NED): a vehicle that would pass through it rests on it, level, at
     rest, keeping its heading; one moving up (taking off) is left free."""
@@ -284,18 +279,21 @@ def _ground_contact(x: np.ndarray) -> None:
 
 @njit(cache=True)
 def _step_n(x: np.ndarray, pwm: np.ndarray, dt: float, nsteps: int, body: np.ndarray,
-            rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, acc: np.ndarray) -> None:
+            rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, acc: np.ndarray,
+            ws: np.ndarray) -> None:
     for _ in range(nsteps):
-        _step(x, pwm, dt, body, rotors, motors, servos, acc)
+        _step(x, pwm, dt, body, rotors, motors, servos, acc, ws)
 
 
 @njit(cache=True)
 def _step_batch(xb: np.ndarray, pwmb: np.ndarray, dt: float, nsteps: int, body: np.ndarray,
                 rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray,
                 accb: np.ndarray) -> None:
+    """Step every vehicle of a batch, one after the other with the same arithmetic."""
+    ws = np.empty((WS_ROWS, xb.shape[1]))
     for b in range(xb.shape[0]):
         for _ in range(nsteps):
-            _step(xb[b], pwmb[b], dt, body, rotors, motors, servos, accb[b])
+            _step(xb[b], pwmb[b], dt, body, rotors, motors, servos, accb[b], ws)
 
 
 # --------------------------------------------------------------------------- conversions
@@ -360,16 +358,10 @@ def forces_moments(
     Gravity is not included (eq. 2.4.1c's m g belongs to the inertial frame, eq. 2.5.15).
     """
     arr = v if isinstance(v, PlantArrays) else PlantArrays(v)
-    f = np.empty(3)
-    m = np.empty(3)
-    _wrench(
-        arr.rotors,
-        np.asarray(motor_speeds, dtype=np.float64),
-        np.asarray(servo_angles, dtype=np.float64).reshape(-1),
-        f,
-        m,
-    )
-    return f, m
+    x = np.concatenate([np.asarray(motor_speeds, dtype=np.float64).reshape(-1),
+                        np.asarray(servo_angles, dtype=np.float64).reshape(-1)])
+    w = _wrench(arr.rotors, x, 0, arr.n_motors)
+    return np.array(w[0:3]), np.array(w[3:6])
 
 
 def thrust_directions(v: Vehicle | PlantArrays, servo_angles: np.ndarray) -> np.ndarray:
@@ -378,7 +370,7 @@ def thrust_directions(v: Vehicle | PlantArrays, servo_angles: np.ndarray) -> np.
     out = np.empty((arr.n_motors, 3))
     alpha = np.asarray(servo_angles, dtype=np.float64).reshape(-1)
     for i in range(arr.n_motors):
-        _thrust_direction(arr.rotors[i], alpha, out[i])
+        out[i] = _thrust_direction(arr.rotors, i, alpha, 0)
     return out
 
 
@@ -428,8 +420,10 @@ class Plant:
         self.time = 0.0
         self.state = initial_state(self.arrays)
         self._acc = np.zeros(6)
-        self._acc[:] = 0.0
         self._pwm = np.zeros(vehicle.n_actuators)
+        self._ws = np.zeros((WS_ROWS, self.arrays.n_state))
+        a = self.arrays
+        self._params = (a.body, a.rotors, a.motors, a.servos)
 
     def reset(
         self,
@@ -456,10 +450,11 @@ class Plant:
 
     def step(self, pwm: np.ndarray, n: int = 1) -> None:
         """Advance ``n`` steps of ``dt`` with the actuator commands ``pwm`` (us) held."""
-        self._pwm[:] = pwm
-        a = self.arrays
-        _step_n(self.state, self._pwm, self.dt, int(n), a.body, a.rotors, a.motors, a.servos,
-                self._acc)
+        body, rotors, motors, servos = self._params
+        if type(pwm) is not np.ndarray or pwm.dtype != np.float64:
+            self._pwm[:] = pwm
+            pwm = self._pwm
+        _step_n(self.state, pwm, self.dt, n, body, rotors, motors, servos, self._acc, self._ws)
         self.time += n * self.dt
 
     # views of the state
