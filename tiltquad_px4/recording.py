@@ -320,6 +320,9 @@ class Recording(dict):
         Time of the last message read (NaN when there is none).
     schemas : dict
         Schema name of each topic.
+    inventory : dict
+        Every channel with messages (any encoding): topic -> [count, first log_time ns,
+        last log_time ns, message encoding].
     """
 
     def __init__(self, path: Path) -> None:
@@ -330,6 +333,7 @@ class Recording(dict):
         self.problems: list[str] = []
         self.end_time_s = math.nan
         self.schemas: dict[str, str] = {}
+        self.inventory: dict[str, list] = {}
 
 
 def _columns(messages: list[dict[str, Any]], times: list[int]) -> dict[str, np.ndarray]:
@@ -417,6 +421,13 @@ def read_recording(path: str | Path, topics: list[str] | None = None) -> Recordi
                 ch = channels.get(r.channel_id)
                 if ch is None:
                     return
+                inv = rec.inventory.get(ch.topic)
+                if inv is None:
+                    rec.inventory[ch.topic] = [1, r.log_time, r.log_time, ch.message_encoding]
+                else:
+                    inv[0] += 1
+                    inv[1] = min(inv[1], r.log_time)
+                    inv[2] = max(inv[2], r.log_time)
                 if wanted is not None and ch.topic not in wanted:
                     return
                 if ch.message_encoding != "json":

@@ -1,0 +1,175 @@
+"""Truncation and corruption checks that the log libraries do not make themselves.
+
+pyulog silently returns what it could read from a cut file; these checks walk the ULog
+message framing, look for timestamps going backwards and for regular topics that stop
+before the log does, and turn the findings into an :class:`~tiltquad_px4.logs.model.Integrity`.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from tiltquad_px4.logs.model import Integrity, TopicInfo
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+#: ULog message types (ULog file format spec)
+_ULOG_TYPES = frozenset(b"BFIMPQALRDCSO")
+
+
+@dataclass
+class UlogScan:
+    """What a walk over a ULog file's message framing found.
+
+    Attributes
+    ----------
+    file_size : int
+    end_offset : int
+        Byte offset where the last complete, valid message ends.
+    stop_reason : str
+        ``""`` when the walk reached the end of the file exactly, else why it stopped.
+    topics : dict
+        ``msg_id -> (name, multi_id)`` from the subscriptions.
+    data_ids, data_times : ndarray
+        msg_id and timestamp (us) of every data message, in file order.
+    header_timestamp : int
+        Timestamp in the file header (us).
+    """
+
+    file_size: int
+    end_offset: int
+    stop_reason: str
+    topics: dict[int, tuple[str, int]]
+    data_ids: np.ndarray
+    data_times: np.ndarray
+    header_timestamp: int
+
+
+def scan_ulog(buf: bytes) -> UlogScan:
+    """Walk the ``[uint16 size][uint8 type][payload]`` framing of a ULog file in memory."""
+    n = len(buf)
+    header_ts = struct.unpack_from("<Q", buf, 8)[0] if n >= 16 else 0
+    pos = 16
+    unpack = struct.Struct("<HB").unpack_from
+    types = _ULOG_TYPES
+    positions: list[int] = []
+    subs: dict[int, tuple[str, int]] = {}
+    reason = ""
+    append = positions.append
+    while True:
+        if pos + 3 > n:
+            if pos != n:
+                reason = f"file ends inside a message header at byte {pos}"
+            break
+        size, typ = unpack(buf, pos)
+        if typ not in types or size == 0:
+            reason = f"invalid message (type {typ}, size {size}) at byte {pos}"
+            break
+        end = pos + 3 + size
+        if end > n:
+            reason = f"file ends inside a message at byte {pos} ({end - n} bytes missing)"
+            break
+        if typ == 68:  # 'D'
+            append(pos)
+        elif typ == 65:  # 'A': multi_id u8, msg_id u16, name
+            multi_id = buf[pos + 3]
+            msg_id = buf[pos + 4] | (buf[pos + 5] << 8)
+            subs[msg_id] = (buf[pos + 6:end].decode("utf-8", "replace"), multi_id)
+        pos = end
+    arr = np.frombuffer(buf, dtype=np.uint8)
+    p = np.asarray(positions, dtype=np.int64)
+    sizes = arr[p].astype(np.int64) | (arr[p + 1].astype(np.int64) << 8)
+    ok = sizes >= 10
+    p = p[ok]
+    ids = arr[p + 3].astype(np.int64) | (arr[p + 4].astype(np.int64) << 8)
+    idx = (p + 5)[:, None] + np.arange(8)
+    times = arr[idx].copy().view("<u8").ravel().astype(np.int64) if p.size else np.zeros(
+        0, np.int64)
+    return UlogScan(n, pos if not reason else pos, reason, subs, ids, times, header_ts)
+
+
+def topic_inventory(scan: UlogScan, t0_us: int) -> list[TopicInfo]:
+    """Count and mean rate of every subscribed topic (multi-instances as ``name.N``)."""
+    out: list[TopicInfo] = []
+    if scan.data_ids.size == 0:
+        return out
+    order = np.argsort(scan.data_ids, kind="stable")
+    ids = scan.data_ids[order]
+    times = scan.data_times[order]
+    uniq, starts, counts = np.unique(ids, return_index=True, return_counts=True)
+    for mid, s, c in zip(uniq.tolist(), starts.tolist(), counts.tolist(), strict=True):
+        name, multi = scan.topics.get(mid, (f"msg_id {mid}", 0))
+        label = name if multi == 0 else f"{name}.{multi}"
+        tt = times[s:s + c]
+        first, last = (tt.min() - t0_us) / 1e6, (tt.max() - t0_us) / 1e6
+        rate = (c - 1) / (last - first) if c > 1 and last > first else math.nan
+        out.append(TopicInfo(label, int(c), float(rate), float(first), float(last)))
+    out.sort(key=lambda ti: ti.name)
+    return out
+
+
+def check_times(integrity: Integrity, scan_ids: np.ndarray, scan_times: np.ndarray,
+                names: dict[int, str], t0_us: int, t_end_s: float,
+                regular: frozenset[str] | None = None) -> None:
+    """Flag timestamps going backwards and regular topics that stop before the log ends.
+
+    Parameters
+    ----------
+    integrity : Integrity
+        Updated in place.
+    scan_ids, scan_times : ndarray
+        Topic id and timestamp (us) of every sample, in file order.
+    names : dict
+        Topic id -> display name.
+    t0_us : int
+        Time origin, us.
+    t_end_s : float
+        End of the log, s.
+    regular : frozenset of str, optional
+        Only these topic names are checked for disappearing (default: every topic with at
+        least 50 samples at 2 Hz or more).
+    """
+    if scan_ids.size == 0:
+        return
+    order = np.argsort(scan_ids, kind="stable")
+    ids = scan_ids[order]
+    times = scan_times[order]
+    uniq, starts, counts = np.unique(ids, return_index=True, return_counts=True)
+    ends: dict[str, tuple[float, float]] = {}     # regular topic -> (last sample s, period s)
+    for mid, s, c in zip(uniq.tolist(), starts.tolist(), counts.tolist(), strict=True):
+        tt = times[s:s + c]
+        name = names.get(mid, str(mid))
+        if c < 2:
+            continue
+        d = np.diff(tt)
+        back = np.nonzero(d < 0)[0]
+        if back.size:
+            k = int(back[0])
+            t_bad = (tt[k] - t0_us) / 1e6
+            integrity.flag(
+                f"timestamps go backwards in {name} at {t_bad:.3f} s "
+                f"({back.size} time(s), by up to {-d.min() / 1e6:.3f} s)",
+                t_s=t_bad, corrupt=True)
+        if c < 50 or (regular is not None and name.split(".")[0] not in regular):
+            continue
+        med = float(np.median(d)) / 1e6
+        if 0 < med <= 0.5:
+            ends[name] = ((int(tt.max()) - t0_us) / 1e6, med)
+    if not ends:
+        return
+    data_end = max(e for e, _ in ends.values())
+    late = t_end_s - data_end
+    if late > max(2.0, 0.05 * t_end_s):
+        integrity.notes.append(
+            f"regular data ends at {data_end:.3f} s but the log's last timestamp is "
+            f"{t_end_s:.3f} s (a few samples of other topics lie far beyond); "
+            f"analyses cover the data up to {data_end:.3f} s")
+    for name, (last, med) in sorted(ends.items(), key=lambda kv: kv[1][0]):
+        gap = data_end - last
+        if gap > max(2.0, 50 * med) and gap > 0.05 * data_end:
+            integrity.flag(
+                f"topic {name} stops at {last:.3f} s, {gap:.1f} s before the other data "
+                f"ends (it was logged every {med * 1e3:.0f} ms)", t_s=last, corrupt=True)

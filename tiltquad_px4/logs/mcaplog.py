@@ -1,0 +1,107 @@
+"""MCAP reader: the project's own recordings (see :mod:`tiltquad_px4.recording`) into the
+flight-log model; other MCAP files (e.g. ROS 2 bags) give their channel inventory."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from tiltquad_px4.logs.model import TILTQUAD_OUTPUT_NAMES, FlightLog, OutputChannel, TopicInfo
+from tiltquad_px4.recording import SCHEMA_PREFIX, read_recording
+
+
+def read_mcap(path: Path) -> FlightLog:
+    """Read an MCAP file (raises UserError for empty / non-MCAP files)."""
+    rec = read_recording(path)
+    log = FlightLog(path=path, format="mcap")
+    ours = bool(rec.metadata) or any(s.startswith(SCHEMA_PREFIX) for s in rec.schemas.values())
+    inv = rec.inventory
+    if inv:
+        t_first = min(v[1] for v in inv.values()) / 1e9
+        t_last = max(v[2] for v in inv.values()) / 1e9
+    else:
+        t_first = t_last = math.nan
+    origin = 0.0 if ours else (t_first if math.isfinite(t_first) else 0.0)
+    log.start_time_us = int(round(origin * 1e6))
+    log.duration_s = t_last - origin
+    log.topics = [TopicInfo(k, v[0], (v[0] - 1) / ((v[2] - v[1]) / 1e9) if v[2] > v[1]
+                            else math.nan, v[1] / 1e9 - origin, v[2] / 1e9 - origin)
+                  for k, v in sorted(inv.items())]
+    if ours:
+        meta = rec.metadata
+        log.software = f"tiltquad-px4 recording (format {meta.get('format_version', '?')})"
+        vehicle = meta.get("vehicle", "")
+        log.airframe = ", ".join(f"{k} {v}" for k, v in meta.items() if k != "format_version")
+        log.vehicle_type = "tilt-quad" if vehicle.lower().startswith("aliv3") or not vehicle \
+            else vehicle
+    else:
+        encodings = sorted({v[3] for v in inv.values()})
+        log.software = "MCAP (not a tiltquad-px4 recording; encodings " + \
+            (", ".join(encodings) if encodings else "none") + ")"
+    for p in rec.problems:
+        if "not closed" in p:
+            log.integrity.flag(f"{p}; good data ends at {rec.end_time_s - origin:.3f} s",
+                               t_s=rec.end_time_s - origin, truncated=True)
+        elif "damaged" in p:
+            log.integrity.flag(p, corrupt=True)
+        else:
+            log.integrity.notes.append(p)
+
+    def t(topic: str) -> np.ndarray:
+        return rec[topic]["t"] - origin
+
+    def pick(topic: str, fields: tuple[str, ...]) -> np.ndarray:
+        d = rec[topic]
+        n = d["t"].size
+        return np.column_stack([d[f].astype(float) if f in d else np.full(n, np.nan)
+                                for f in fields])
+
+    est = "/estimate/state" if "/estimate/state" in rec else (
+        "/truth/state" if "/truth/state" in rec else None)
+    if est is not None:
+        log.add("attitude", t(est), pick(est, ("roll", "pitch", "yaw")),
+                ("roll", "pitch", "yaw"), "rad", f"{est} roll/pitch/yaw")
+        log.add("rates", t(est), pick(est, ("p", "q", "r")), ("p", "q", "r"), "rad/s",
+                f"{est} p/q/r")
+    if "/truth/state" in rec:
+        log.add("truth_attitude", t("/truth/state"), pick("/truth/state", ("roll", "pitch",
+                                                                            "yaw")),
+                ("roll", "pitch", "yaw"), "rad", "/truth/state roll/pitch/yaw")
+    if "/reference" in rec:
+        log.add("attitude_setpoint", t("/reference"), pick("/reference", ("roll", "pitch",
+                                                                           "yaw")),
+                ("roll", "pitch", "yaw"), "rad", "/reference roll/pitch/yaw")
+    if "/actuators/pwm" in rec:
+        d = rec["/actuators/pwm"]
+        n = d["t"].size
+        m = d.get("motor_us", np.zeros((n, 0)))
+        s = d.get("servo_us", np.zeros((n, 0)))
+        m = m.reshape(n, -1) if m.size else np.zeros((n, 0))
+        s = s.reshape(n, -1) if s.size else np.zeros((n, 0))
+        vals = np.column_stack([m, s])
+        if m.shape[1] == 4 and s.shape[1] == 4:
+            names = list(TILTQUAD_OUTPUT_NAMES)
+            log.tiltquad = True
+        else:
+            names = [f"motor{i + 1}" for i in range(m.shape[1])] + \
+                    [f"servo{i + 1}" for i in range(s.shape[1])]
+        log.outputs = [OutputChannel(i, nm, 0, i + 1) for i, nm in enumerate(names)]
+        log.add("outputs", t("/actuators/pwm"), vals, tuple(names), "us",
+                "/actuators/pwm motor_us, servo_us")
+    if "/sensors/imu" in rec:
+        d = rec["/sensors/imu"]
+        if "gyro" in d:
+            log.add("gyro", t("/sensors/imu"), d["gyro"], ("x", "y", "z"), "rad/s",
+                    "/sensors/imu gyro")
+        if "accel" in d:
+            log.add("accel", t("/sensors/imu"), d["accel"], ("x", "y", "z"), "m/s^2",
+                    "/sensors/imu accel")
+    if "/px4/actuator_controls" in rec and "controls" in rec["/px4/actuator_controls"]:
+        d = rec["/px4/actuator_controls"]
+        c = d["controls"]
+        log.add("hil_controls", t("/px4/actuator_controls"), c,
+                tuple(f"controls[{i}]" for i in range(c.shape[1])), "normalised",
+                "/px4/actuator_controls controls")
+    return log

@@ -1,0 +1,225 @@
+"""The in-memory flight-log model every reader fills and every analysis reads.
+
+A :class:`FlightLog` holds named :class:`Signal` s (numpy arrays, time in seconds from a
+common origin, units stated), the parameters, the logged text messages, an inventory of the
+file's topics/messages and an :class:`Integrity` verdict (truncation, corruption).
+
+Standard signal names (readers fill what the file has):
+
+============================  ===============================  =========================
+name                          columns                          unit
+============================  ===============================  =========================
+``attitude``                  roll, pitch, yaw                 rad (estimate)
+``attitude_setpoint``         roll, pitch, yaw                 rad
+``rates``                     p, q, r                          rad/s (body FRD)
+``rates_setpoint``            p, q, r                          rad/s
+``torque_setpoint``           roll, pitch, yaw                 normalised -1..1
+``thrust_setpoint``           thrust                           normalised 0..1
+``outputs``                   one per output channel           us (PWM)
+``motors`` / ``servos``       control[i]                       normalised
+``armed``                     armed                            0/1
+``nav_state``                 nav_state                        PX4 nav state / mode number
+``in_air``                    in_air                           0/1
+``gyro`` / ``accel``          x, y, z                          rad/s, m/s^2 (raw IMU)
+``truth_attitude``            roll, pitch, yaw                 rad (simulation truth)
+============================  ===============================  =========================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class Signal:
+    """A sampled signal.
+
+    Attributes
+    ----------
+    t : ndarray
+        Sample times, s from the log's origin (increasing).
+    values : ndarray
+        ``(n,)`` or ``(n, k)`` samples.
+    columns : tuple of str
+        Column names (one per column of a 2-D ``values``).
+    unit : str
+        Unit of the values.
+    source : str
+        Topic/message it came from.
+    """
+
+    t: np.ndarray
+    values: np.ndarray
+    columns: tuple[str, ...]
+    unit: str
+    source: str
+
+    def column(self, name: str) -> np.ndarray:
+        """One column by name."""
+        v = self.values
+        if v.ndim == 1:
+            if name != self.columns[0]:
+                raise KeyError(name)
+            return v
+        return v[:, self.columns.index(name)]
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+@dataclass
+class OutputChannel:
+    """One actuator output channel of the ``outputs`` signal.
+
+    Attributes
+    ----------
+    index : int
+        Column in ``outputs`` (0-based, over all instances/ports in order).
+    name : str
+        Display name (``motor1``.. ``theta4`` for the tilt-quad, else ``out<instance>.<ch>``).
+    instance : int
+        actuator_outputs instance / SERVO_OUTPUT_RAW port.
+    channel : int
+        1-based channel within that instance.
+    """
+
+    index: int
+    name: str
+    instance: int
+    channel: int
+
+
+@dataclass
+class TopicInfo:
+    """Inventory entry: a topic/message type, its sample count and mean rate."""
+
+    name: str
+    count: int
+    rate_hz: float
+    first_s: float = math.nan
+    last_s: float = math.nan
+
+
+@dataclass
+class Integrity:
+    """Whether the file is complete and consistent.
+
+    Attributes
+    ----------
+    truncated : bool
+        The file ends inside a record, or data stops well before the file does.
+    corrupt : bool
+        Invalid records, timestamps going backwards or the reader's corruption flag.
+    good_until_s : float
+        Time up to which data is trustworthy (NaN when the whole log is good).
+    notes : list of str
+        Human-readable findings, most important first.
+    """
+
+    truncated: bool = False
+    corrupt: bool = False
+    good_until_s: float = math.nan
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when nothing is wrong."""
+        return not (self.truncated or self.corrupt)
+
+    def flag(self, note: str, t_s: float = math.nan, truncated: bool = False,
+             corrupt: bool = False) -> None:
+        """Record a finding; ``t_s`` lowers ``good_until_s``."""
+        self.notes.append(note)
+        self.truncated |= truncated
+        self.corrupt |= corrupt
+        if math.isfinite(t_s):
+            self.good_until_s = t_s if math.isnan(self.good_until_s) else min(
+                self.good_until_s, t_s)
+
+
+@dataclass
+class FlightLog:
+    """A flight log, whatever its file format.
+
+    Attributes
+    ----------
+    path : Path
+    format : str
+        ``"ulog"``, ``"tlog"`` or ``"mcap"``.
+    software : str
+        Autopilot and version (e.g. ``"PX4 v1.14.3"``).
+    vehicle_type : str
+        E.g. ``"multirotor"``, ``"fixed-wing"``, ``"vtol"``, ``"tilt-quad"``.
+    airframe : str
+        Airframe identification (SYS_AUTOSTART, HEARTBEAT type, recording metadata).
+    tiltquad : bool
+        The airframe is ours: outputs are named motors 1-4 then phi2, phi4, theta2, theta4.
+    duration_s : float
+        From the first to the last timestamp.
+    start_time_us : int
+        Absolute time of the origin in the file's own clock (us).
+    signals : dict
+        Name -> :class:`Signal`.
+    outputs : list of OutputChannel
+        Description of the columns of ``signals["outputs"]``.
+    parameters : dict
+        Parameter name -> value (initial values).
+    messages : list of (float, str, str)
+        Logged text messages: time s, level, text.
+    topics : list of TopicInfo
+        Everything the file holds.
+    integrity : Integrity
+    mode_names : dict
+        Flight-mode number (``nav_state`` value) -> name.
+    """
+
+    path: Path
+    format: str
+    software: str = ""
+    vehicle_type: str = ""
+    airframe: str = ""
+    tiltquad: bool = False
+    duration_s: float = math.nan
+    start_time_us: int = 0
+    signals: dict[str, Signal] = field(default_factory=dict)
+    outputs: list[OutputChannel] = field(default_factory=list)
+    parameters: dict[str, float | int | str] = field(default_factory=dict)
+    messages: list[tuple[float, str, str]] = field(default_factory=list)
+    topics: list[TopicInfo] = field(default_factory=list)
+    integrity: Integrity = field(default_factory=Integrity)
+    mode_names: dict[float, str] = field(default_factory=dict)
+
+    def has(self, *names: str) -> bool:
+        """True when every named signal is present and non-empty."""
+        return all(n in self.signals and len(self.signals[n]) > 0 for n in names)
+
+    def add(self, name: str, t: np.ndarray, values: np.ndarray, columns: tuple[str, ...],
+            unit: str, source: str) -> None:
+        """Add a signal, sorting by time and dropping non-finite times."""
+        t = np.asarray(t, dtype=float)
+        values = np.asarray(values, dtype=float)
+        ok = np.isfinite(t)
+        if not ok.all():
+            t, values = t[ok], values[ok]
+        if t.size > 1 and np.any(np.diff(t) < 0):
+            order = np.argsort(t, kind="stable")
+            t, values = t[order], values[order]
+        self.signals[name] = Signal(t, values, tuple(columns), unit, source)
+
+
+#: actuator names of the tilt-quad, in actuator order
+TILTQUAD_OUTPUT_NAMES = ("motor1", "motor2", "motor3", "motor4", "phi2", "phi4", "theta2", "theta4")
+
+
+def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (ZYX, rad) of body->NED quaternions ``(n, 4)`` in (w, x, y, z) order."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])
