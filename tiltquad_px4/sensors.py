@@ -1,0 +1,289 @@
+"""Sensor models of the Pixhawk IMU, magnetometer, barometer and a GPS (thesis section 2.6, 2.7.4).
+
+Every model follows the chain of the thesis' sensor block (section 2.7.4): the ideal reading of
+the model equation, plus Gaussian noise, then the datasheet range (saturation) and the
+resolution (quantisation).  The noise is added before the saturation so that a reading can never
+leave the sensor's range, which is what a real sensor's output register does.
+
+All models are pure functions of the truth values handed to ``sample``; they draw their noise
+from the :class:`numpy.random.Generator` given at construction (no global random state), so a
+seed makes a run reproducible.  ``sample`` accepts one sample (shape ``(3,)``) or a batch
+(shape ``(n, 3)``), which lets a simulator draw a whole control period of 1 kHz IMU samples in one
+call.  Each sensor has its own ``rate`` [Hz] and ``period`` [s]; scheduling is the caller's job.
+
+Sign convention: NED world, FRD body.  The accelerometer reads specific force, so a level vehicle
+at rest reads about (0, 0, -9.81) m/s^2 (the thesis writes eq. 2.6.1 with the gravity vector
+pointing "up" in its figure; the physics is the same).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: ISA barometric formula constants of eq. 2.6.6
+BARO_SCALE_HEIGHT_M = 44330.0
+BARO_EXPONENT = 5.255
+EARTH_RADIUS_M = 6378137.0
+
+
+def quantise(x: np.ndarray | float, resolution: float) -> np.ndarray | float:
+    """Round to the nearest multiple of ``resolution`` (the quantiser block of section 2.7.4)."""
+    if resolution <= 0.0:
+        return x
+    return np.round(np.asarray(x) / resolution) * resolution
+
+
+def noise_sigma(noise_density: float, bandwidth: float) -> float:
+    """Per-sample standard deviation of white noise: density * sqrt(bandwidth)."""
+    return float(noise_density) * float(np.sqrt(bandwidth))
+
+
+def pressure_at_altitude(altitude_m: np.ndarray | float, sea_level_pressure: float
+                         ) -> np.ndarray | float:
+    """Static pressure [Pa] at an altitude above mean sea level [m], eq. 2.6.6 without noise."""
+    ratio = 1.0 - np.asarray(altitude_m) / BARO_SCALE_HEIGHT_M
+    return sea_level_pressure * ratio**BARO_EXPONENT
+
+
+def altitude_from_pressure(pressure_pa: np.ndarray | float, sea_level_pressure: float
+                           ) -> np.ndarray | float:
+    """Altitude above mean sea level [m] from a pressure [Pa]: the inverse of eq. 2.6.6."""
+    ratio = np.asarray(pressure_pa) / sea_level_pressure
+    return BARO_SCALE_HEIGHT_M * (1.0 - ratio ** (1.0 / BARO_EXPONENT))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of (3,) or (n, 3) arrays (faster than np.cross for small arrays)."""
+    return np.stack(
+        (a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+         a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]),
+        axis=-1,
+    )
+
+
+class Accelerometer:
+    """3-axis accelerometer at a lever arm ``r`` from the CG, eq. 2.6.2.
+
+    reading = f_cg + Omega_dot x r + Omega x (Omega x r) + mu_a, saturated to +-range and
+    quantised, where f_cg is the specific force at the CG in body axes (R^T (a - g), which for
+    a hovering vehicle is the -S^T g^I term of eq. 2.6.2 and for a manoeuvring one adds the
+    a^B term of eq. 2.6.1).  The bias b_a is zero (calibrated, section 2.6.1).
+    """
+
+    def __init__(self, config: Any, rng: np.random.Generator) -> None:
+        self.position = np.asarray(config.position, dtype=float).reshape(3)
+        self.range = float(config.range)
+        self.sigma = noise_sigma(config.noise_density, config.bandwidth)
+        self.resolution = float(config.resolution)
+        self.rate = float(config.rate)
+        self.period = 1.0 / self.rate
+        self._rng = rng
+
+    def ideal(self, specific_force_cg: np.ndarray, rates: np.ndarray,
+              angular_acceleration: np.ndarray) -> np.ndarray:
+        """Noise-free reading with the lever-arm terms of eq. 2.6.2 [m/s^2]."""
+        w = np.asarray(rates, dtype=float)
+        r = np.broadcast_to(self.position, w.shape)
+        return (np.asarray(specific_force_cg, dtype=float)
+                + _cross(np.asarray(angular_acceleration, dtype=float), r)
+                + _cross(w, _cross(w, r)))
+
+    def sample(self, specific_force_cg: np.ndarray, rates: np.ndarray,
+               angular_acceleration: np.ndarray) -> np.ndarray:
+        """One (3,) or a batch (n, 3) of readings [m/s^2], eq. 2.6.2 + section 2.7.4."""
+        a = self.ideal(specific_force_cg, rates, angular_acceleration)
+        a = a + self.sigma * self._rng.standard_normal(a.shape)
+        return quantise(np.clip(a, -self.range, self.range), self.resolution)
+
+    def measure(self, plant: Any) -> np.ndarray:
+        """Reading from a plant's current truth (``specific_force()``, ``rates``, ...)."""
+        return self.sample(plant.specific_force(), plant.rates, plant.angular_acceleration)
+
+
+class Gyroscope:
+    """3-axis rate gyroscope, eq. 2.6.4: reading = Omega + b_g + mu_g [rad/s]."""
+
+    def __init__(self, config: Any, rng: np.random.Generator) -> None:
+        self.range = float(config.range)
+        self.sigma = noise_sigma(config.noise_density, config.bandwidth)
+        self.resolution = float(config.resolution)
+        self.rate = float(config.rate)
+        self.period = 1.0 / self.rate
+        self.bias = np.asarray(getattr(config, "bias", (0.0, 0.0, 0.0)), dtype=float).reshape(3)
+        self._rng = rng
+
+    def sample(self, rates: np.ndarray) -> np.ndarray:
+        """One (3,) or a batch (n, 3) of readings [rad/s]."""
+        w = np.asarray(rates, dtype=float) + self.bias
+        w = w + self.sigma * self._rng.standard_normal(w.shape)
+        return quantise(np.clip(w, -self.range, self.range), self.resolution)
+
+    def measure(self, plant: Any) -> np.ndarray:
+        """Reading from a plant's current body rates."""
+        return self.sample(plant.rates)
+
+
+class Magnetometer:
+    """3-axis magnetometer, eq. 2.6.5: reading = S^T N^I + mu_m [gauss]."""
+
+    def __init__(self, config: Any, rng: np.random.Generator) -> None:
+        self.range = float(config.range)
+        self.sigma = float(config.noise_rms)
+        self.resolution = float(config.resolution)
+        self.rate = float(config.rate)
+        self.period = 1.0 / self.rate
+        self.field_ned = np.asarray(config.field_ned, dtype=float).reshape(3)
+        self._rng = rng
+
+    def ideal(self, rotation: np.ndarray) -> np.ndarray:
+        """Earth field in body axes; ``rotation`` is body->NED, (3, 3) or (n, 3, 3)."""
+        R = np.asarray(rotation, dtype=float)
+        if R.ndim == 2:
+            return R.T @ self.field_ned
+        return np.einsum("nji,j->ni", R, self.field_ned)
+
+    def sample(self, rotation: np.ndarray) -> np.ndarray:
+        """One (3,) or a batch (n, 3) of readings [gauss]."""
+        m = self.ideal(rotation)
+        m = m + self.sigma * self._rng.standard_normal(m.shape)
+        return quantise(np.clip(m, -self.range, self.range), self.resolution)
+
+    def measure(self, plant: Any) -> np.ndarray:
+        """Reading from a plant's current attitude (``rotation`` body->NED)."""
+        return self.sample(plant.rotation)
+
+
+class Barometer:
+    """Static-pressure sensor, eq. 2.6.6: p = p0 (1 - h/44330)^5.255 + mu_b [Pa].
+
+    ``home_altitude`` [m above mean sea level] is the altitude of the NED origin, so the vehicle
+    altitude is h = home_altitude - z.
+    """
+
+    def __init__(self, config: Any, rng: np.random.Generator, home_altitude: float = 0.0) -> None:
+        self.range_min = float(config.range_min)
+        self.range_max = float(config.range_max)
+        self.sigma = float(config.noise_rms)
+        self.resolution = float(config.resolution)
+        self.rate = float(config.rate)
+        self.period = 1.0 / self.rate
+        self.sea_level_pressure = float(config.sea_level_pressure)
+        self.home_altitude = float(home_altitude)
+        self._rng = rng
+
+    def ideal(self, z_ned: np.ndarray | float) -> np.ndarray | float:
+        """Noise-free pressure [Pa] at NED down position ``z_ned`` [m]."""
+        return pressure_at_altitude(self.home_altitude - np.asarray(z_ned, dtype=float),
+                                    self.sea_level_pressure)
+
+    def sample(self, z_ned: np.ndarray | float) -> np.ndarray | float:
+        """One reading (float) or a batch (n,) of readings [Pa]."""
+        p = self.ideal(z_ned)
+        p = p + self.sigma * self._rng.standard_normal(np.shape(p))
+        out = quantise(np.clip(p, self.range_min, self.range_max), self.resolution)
+        return float(out) if np.ndim(out) == 0 else out
+
+    def altitude(self, pressure_pa: np.ndarray | float) -> np.ndarray | float:
+        """Height above the NED origin [m] (positive up) from a pressure reading."""
+        return altitude_from_pressure(pressure_pa, self.sea_level_pressure) - self.home_altitude
+
+    def measure(self, plant: Any) -> float:
+        """Reading from a plant's current NED position."""
+        return self.sample(plant.position[2])
+
+
+@dataclass(frozen=True)
+class GpsFix:
+    """One GPS solution: measured at ``time`` (the truth it reports is ``delay`` older)."""
+
+    time: float
+    position_ned: np.ndarray     # m, relative to home
+    velocity_ned: np.ndarray     # m/s
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float            # above mean sea level
+
+
+def ned_to_geodetic(position_ned: np.ndarray, home: tuple[float, float, float]
+                    ) -> tuple[float, float, float]:
+    """Latitude, longitude [deg] and altitude [m] of a NED offset from ``home`` (flat earth)."""
+    lat0, lon0, alt0 = home
+    n, e, d = (float(v) for v in position_ned)
+    lat = lat0 + np.degrees(n / EARTH_RADIUS_M)
+    lon = lon0 + np.degrees(e / (EARTH_RADIUS_M * np.cos(np.radians(lat0))))
+    return float(lat), float(lon), float(alt0 - d)
+
+
+class Gps:
+    """GPS receiver with white position/velocity noise and a fixed transport delay.
+
+    ``sample(time, position, velocity)`` stores the truth and returns the fix that reports the
+    truth of ``time - delay`` (the newest stored sample not younger than that), or ``None`` while
+    the receiver has no sample old enough.  Feed it at least at its ``rate``.
+    """
+
+    def __init__(self, config: Any, rng: np.random.Generator,
+                 home: tuple[float, float, float] = (38.737, -9.139, 0.0)) -> None:
+        self.rate = float(config.rate)
+        self.period = 1.0 / self.rate
+        self.delay = float(config.delay)
+        self.position_noise = np.asarray(config.position_noise, dtype=float).reshape(3)
+        self.velocity_noise = float(config.velocity_noise)
+        self.home = tuple(float(h) for h in home)
+        self._rng = rng
+        self._buffer: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+
+    def reset(self) -> None:
+        """Forget the stored truth (after a plant reset)."""
+        self._buffer.clear()
+
+    def sample(self, time: float, position_ned: np.ndarray, velocity_ned: np.ndarray
+               ) -> GpsFix | None:
+        """Store the truth of ``time`` and return the delayed, noisy fix (or ``None``)."""
+        self._buffer.append((float(time), np.array(position_ned, dtype=float),
+                             np.array(velocity_ned, dtype=float)))
+        target = time - self.delay + 1e-9
+        chosen = None
+        while self._buffer and self._buffer[0][0] <= target:
+            chosen = self._buffer.popleft()
+        if chosen is None:
+            return None
+        self._buffer.appendleft(chosen)       # it may still be the newest old-enough sample
+        _, pos, vel = chosen
+        pos = pos + self.position_noise * self._rng.standard_normal(3)
+        vel = vel + self.velocity_noise * self._rng.standard_normal(3)
+        lat, lon, alt = ned_to_geodetic(pos, self.home)
+        return GpsFix(float(time), pos, vel, lat, lon, alt)
+
+    def measure(self, plant: Any) -> GpsFix | None:
+        """Fix from a plant's current time, position and velocity."""
+        return self.sample(plant.time, plant.position, plant.velocity)
+
+
+@dataclass
+class SensorSuite:
+    """All sensors of a vehicle, sharing one random generator (eqs. 2.6.2-2.6.6)."""
+
+    accelerometer: Accelerometer
+    gyroscope: Gyroscope
+    magnetometer: Magnetometer
+    barometer: Barometer
+    gps: Gps
+
+    @classmethod
+    def from_vehicle(cls, vehicle: Any, rng: np.random.Generator, home_altitude: float = 0.0,
+                     home_lat_lon: tuple[float, float] = (38.737, -9.139)) -> SensorSuite:
+        """Build the suite from ``vehicle.sensors`` and a seeded generator."""
+        s = vehicle.sensors
+        return cls(
+            accelerometer=Accelerometer(s.accelerometer, rng),
+            gyroscope=Gyroscope(s.gyroscope, rng),
+            magnetometer=Magnetometer(s.magnetometer, rng),
+            barometer=Barometer(s.barometer, rng, home_altitude=home_altitude),
+            gps=Gps(s.gps, rng, home=(home_lat_lon[0], home_lat_lon[1], home_altitude)),
+        )
