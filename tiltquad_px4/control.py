@@ -68,11 +68,21 @@ THESIS_WITH_ESTIMATORS = LqrWeights(
 
 #: eq. 4.3.1: the first Bryson iteration (1 deg, 1 deg/s, 5 deg yaw, 1 us)
 THESIS_BRYSON = LqrWeights(
-    q_att=(3265, 3265, 3265, 3265, 3265, 131), q_alt=(2500, 10000),
+    q_att=(3265, 3265, 131, 3265, 3265, 131), q_alt=(2500, 10000),
     q_pos=(2500, 2500, 3500, 3500), r_att=1.0, r_alt=0.01, r_pos=0.01,
     source="thesis eq. 4.3.1 (Bryson first iteration)")
 
+#: retuned for the sampled loop with actuator lags (see README "Simulator"): with the motor lag
+#: (50 ms), the 40 Hz zero-order hold and the averaged gyro (25 ms together), eq. 4.5.1 leaves
+#: the pitch loop 5 dB of gain margin (4.3.2: 0.7 dB) and it limit-cycles at about 1.2 Hz.
+#: Lower rate weights and higher angle weights keep the bandwidth and give > 60 deg / 11 dB.
+TUNED = LqrWeights(
+    q_att=(200, 200, 450, 8000, 8000, 2000), q_alt=(200, 1000),
+    q_pos=(2500, 2500, 3500, 3500), r_att=0.1, r_alt=0.1, r_pos=0.1,
+    source="retuned from eq. 4.5.1 for margins with actuator lag and 40 Hz sampling")
+
 WEIGHT_SETS = {
+    "tuned": TUNED,
     "thesis-separate": THESIS_SEPARATE,
     "thesis-estimators": THESIS_WITH_ESTIMATORS,
     "thesis-bryson": THESIS_BRYSON,
@@ -163,12 +173,26 @@ class LqrController:
         self.trim_pwm = np.asarray(trim_pwm, dtype=float)
         self.pwm_min = np.asarray(pwm_min, dtype=float)
         self.pwm_max = np.asarray(pwm_max, dtype=float)
+        A, B = design.A, design.B
+        self._ff = -np.linalg.pinv(B[0:6]) @ A[0:6]
+
+    def feedforward(self, x_ref: np.ndarray) -> np.ndarray:
+        """PWM offset [us] that makes ``x_ref`` an equilibrium of the linear model.
+
+        The minimum-norm u with A x_ref + B u = 0 in the rate and velocity rows: for a tilted
+        core reference it counter-tilts the rotors so the thrust stays vertical (no drift) and
+        cancels the yaw/roll/pitch moment side effects.  The thesis uses no feedforward; its
+        drift of about 0.2 m (figs. 4.6-4.7) is what the position LQR alone leaves.
+        """
+        x = np.array(x_ref, dtype=float)
+        return self._ff @ x
 
     def update(self, x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
         """PWM command [us] for estimated state ``x`` and reference ``x_ref`` (12,)."""
         e = x - x_ref
         e[8] = (e[8] + np.pi) % (2.0 * np.pi) - np.pi
-        return np.clip(self.trim_pwm - self.K @ e, self.pwm_min, self.pwm_max)
+        u = self.trim_pwm + self.feedforward(x_ref) - self.K @ e
+        return np.clip(u, self.pwm_min, self.pwm_max)
 
 
 # --------------------------------------------------------------------------- margins
@@ -333,3 +357,32 @@ class CascadeController:
         self._vz_int = float(np.clip(self._vz_int + g.vz_i * e * dt, -0.3, 0.3))
         t = g.hover_thrust - (g.vz_p * e + self._vz_int)
         return float(np.clip(t / max(tilt_cos, 0.5), 0.0, 1.0))
+
+
+class DeadBandCompensator:
+    """Inverse of the servos' hysteresis dead band (section 2.7.2), applied to PWM commands.
+
+    A servo keeps its held PWM while a new command stays within ``dead_band`` us of it.  The
+    compensator tracks the held value (the same rule as the servo) and turns a requested change
+    smaller than the dead band into either no change (below half of it) or the smallest change
+    the servo accepts, so the servo behaves like a quantiser with a step of the dead band
+    instead of a relay with hysteresis (which makes the yaw loop limit-cycle).
+    """
+
+    def __init__(self, dead_band_us: np.ndarray, initial_pwm: np.ndarray,
+                 resolution_us: float = 1.0) -> None:
+        self.db = np.asarray(dead_band_us, dtype=float)
+        self.held = np.round(np.asarray(initial_pwm, dtype=float))
+        self.res = float(resolution_us)
+
+    def __call__(self, pwm: np.ndarray) -> np.ndarray:
+        """Servo PWM commands [us] to send for the wanted ``pwm``."""
+        d = pwm - self.held
+        a = np.abs(d)
+        out = np.where(a > self.db, pwm,
+                       np.where(a >= 0.5 * self.db,
+                                self.held + np.sign(d) * (self.db + self.res), self.held))
+        out = np.round(out)
+        moved = np.abs(out - self.held) > self.db
+        self.held = np.where(moved, out, self.held)
+        return out

@@ -166,8 +166,13 @@ class QuaternionAttitudeFilter:
         self.q /= np.linalg.norm(self.q)
 
     def update(self, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray | None,
-               dt: float) -> np.ndarray:
-        """Propagate over ``dt`` with the mean gyro and correct; returns [roll, pitch, yaw]."""
+               dt: float, accel_ned: np.ndarray | None = None) -> np.ndarray:
+        """Propagate over ``dt`` with the mean gyro and correct; returns [roll, pitch, yaw].
+
+        ``accel_ned`` is the vehicle's NED acceleration when known (e.g. differentiated
+        velocity): the accelerometer then is compared with R^T (a - g) instead of R^T (-g), which
+        removes the bias of sustained accelerations.
+        """
         gn = self.gains
         R = quat_to_rotation(self.q)
         err = np.zeros(3)
@@ -175,8 +180,12 @@ class QuaternionAttitudeFilter:
             m = mag / np.linalg.norm(mag)
             err += gn.k_mag * np.cross(m, R.T @ self.field_dir)
         an = np.linalg.norm(accel)
-        if abs(an - self.g) < gn.acc_gate:
-            err += gn.k_acc * np.cross(-accel / an, R.T[:, 2])
+        ref = np.array([0.0, 0.0, self.g])
+        if accel_ned is not None:
+            ref = ref - accel_ned
+        rn = np.linalg.norm(ref)
+        if abs(an - rn) < gn.acc_gate:
+            err += gn.k_acc * np.cross(-accel / an, R.T @ (ref / rn))
         self.bias -= gn.k_bias * err * dt
         w = gyro - self.bias + err
         ang = np.linalg.norm(w) * dt
@@ -224,15 +233,17 @@ class AcceleratedAltitudeKf:
     """Improved altitude estimator: KF with the vertical specific force as input.
 
     x = [h, h_dot, b] (height up, vertical velocity up, accelerometer bias along NED down);
+    ``accel_sigma`` is the accelerometer noise density [m/s^2/sqrt(Hz)], ``bias_sigma`` the
+    bias random walk [m/s^2/sqrt(s)] (0: a calibrated accelerometer, section 2.6.1);
     input a_up = -(R f + g e_z) (NED vertical acceleration from the rotated accelerometer);
     measurement: barometric height.  The accelerometer removes the velocity lag that the thesis
     attributes to its input-free filter (section 4.4.3).
     """
 
-    def __init__(self, baro_sigma_m: float, accel_sigma: float = 0.05,
-                 bias_sigma: float = 0.002, h0: float = 0.0) -> None:
+    def __init__(self, baro_sigma_m: float, accel_sigma: float = 3.9e-3,
+                 bias_sigma: float = 0.0, h0: float = 0.0) -> None:
         self.x = np.array([float(h0), 0.0, 0.0])
-        self.P = np.diag([0.25, 0.01, 0.01])
+        self.P = np.diag([1e-4, 1e-4, 1e-6 if bias_sigma > 0 else 0.0])
         self.r = float(baro_sigma_m) ** 2
         self.q_acc = float(accel_sigma) ** 2
         self.q_bias = float(bias_sigma) ** 2

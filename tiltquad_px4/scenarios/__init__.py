@@ -1,0 +1,191 @@
+"""Simulation scenarios: the thesis' test cases (figures 4.1-4.11, section 5.3), built in as TOML
+files in this package and loadable from a user's TOML file with the same keys.
+
+A scenario file::
+
+    name = "attitude-steps"
+    description = "..."
+    duration = 40.0                 # s
+    figure = "4.1"                  # optional, the thesis figure it reproduces
+    [initial]
+    position = [0.0, 0.0, -1.0]     # m NED (hovering 1 m up)
+    euler_deg = [0.0, 0.0, 0.0]     # roll, pitch, yaw
+    [[step]]                        # a reference change
+    time = 1.0                      # s
+    signal = "roll"                 # roll, pitch, yaw (deg) or x, y, z (m, NED)
+    value = 10.0
+    [rate_limit]                    # optional reference rate limits (deg/s or m/s)
+    yaw = 200.0
+    [metrics]                       # what metrics.json reports besides the step records
+    drift = true                    # drift_m: max x/y distance from the reference
+    altitude_drop = true            # altitude_drop_m: max height below the reference
+    estimation = true               # estimation.<angle|altitude|vertical_velocity>
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from tiltquad_px4.errors import UserError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+SIGNALS = ("roll", "pitch", "yaw", "x", "y", "z")
+ANGLE_SIGNALS = ("roll", "pitch", "yaw")
+
+#: the built-in scenarios, in the thesis' order (issue names)
+BUILTIN = (
+    "attitude-steps", "altitude-step", "altitude-under-attitude-steps", "position-steps",
+    "position-hold", "estimation", "full-system", "unfavourable-start", "flight-test",
+)
+
+
+@dataclass(frozen=True)
+class ReferenceStep:
+    """A reference change: ``signal`` goes to ``value`` (rad or m) at ``time`` (s)."""
+
+    time: float
+    signal: str
+    value: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulated test: initial condition, reference changes, what to measure."""
+
+    name: str
+    description: str
+    duration: float
+    initial_position: tuple[float, float, float]
+    initial_euler: tuple[float, float, float]            # rad
+    steps: tuple[ReferenceStep, ...]
+    rate_limits: dict[str, float] = field(default_factory=dict)   # rad/s or m/s
+    drift: bool = False
+    altitude_drop: bool = False
+    estimation: bool = False
+    figure: str = ""
+    source: str = ""
+
+    def initial_reference(self) -> dict[str, float]:
+        """Reference values at t = 0: hold the initial position, level, initial yaw."""
+        x, y, z = self.initial_position
+        return {"roll": 0.0, "pitch": 0.0, "yaw": self.initial_euler[2], "x": x, "y": y, "z": z}
+
+
+def _fail(src: str, key: str, msg: str) -> UserError:
+    return UserError(f"{src}: {key}: {msg}")
+
+
+def _number(src: str, key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(src, key, f"expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _vec3(src: str, key: str, value: object) -> tuple[float, float, float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise _fail(src, key, f"expected a list of 3 numbers, got {value!r}")
+    a, b, c = (_number(src, f"{key}[{i}]", v) for i, v in enumerate(value))
+    return (a, b, c)
+
+
+def parse_scenario(data: dict, src: str) -> Scenario:
+    """Build a :class:`Scenario` from parsed TOML ``data``; ``src`` names the file in errors."""
+    known = {"name", "description", "duration", "figure", "initial", "step", "rate_limit",
+             "metrics", "source"}
+    for key in data:
+        if key not in known:
+            raise _fail(src, key, f"unknown key (expected one of {', '.join(sorted(known))})")
+    for key in ("name", "duration"):
+        if key not in data:
+            raise _fail(src, key, "missing")
+    name = data["name"]
+    if not isinstance(name, str) or not name:
+        raise _fail(src, "name", "expected a non-empty string")
+    duration = _number(src, "duration", data["duration"])
+    if duration <= 0:
+        raise _fail(src, "duration", "must be > 0")
+    init = data.get("initial", {})
+    if not isinstance(init, dict):
+        raise _fail(src, "initial", "expected a table")
+    for key in init:
+        if key not in ("position", "euler_deg"):
+            raise _fail(src, f"initial.{key}", "unknown key (expected position, euler_deg)")
+    pos = _vec3(src, "initial.position", init.get("position", [0.0, 0.0, -1.0]))
+    eul = tuple(math.radians(v) for v in _vec3(src, "initial.euler_deg",
+                                                 init.get("euler_deg", [0.0, 0.0, 0.0])))
+    steps = []
+    raw_steps = data.get("step", [])
+    if not isinstance(raw_steps, list):
+        raise _fail(src, "step", "expected an array of tables ([[step]])")
+    for i, s in enumerate(raw_steps):
+        key = f"step[{i}]"
+        if not isinstance(s, dict):
+            raise _fail(src, key, "expected a table")
+        for k in s:
+            if k not in ("time", "signal", "value"):
+                raise _fail(src, f"{key}.{k}", "unknown key (expected time, signal, value)")
+        for k in ("time", "signal", "value"):
+            if k not in s:
+                raise _fail(src, f"{key}.{k}", "missing")
+        sig = s["signal"]
+        if sig not in SIGNALS:
+            raise _fail(src, f"{key}.signal", f"{sig!r} is not one of {', '.join(SIGNALS)}")
+        t = _number(src, f"{key}.time", s["time"])
+        if not 0.0 <= t < duration:
+            raise _fail(src, f"{key}.time", f"{t:g} s is outside the run (0 .. {duration:g} s)")
+        val = _number(src, f"{key}.value", s["value"])
+        steps.append(ReferenceStep(t, sig, math.radians(val) if sig in ANGLE_SIGNALS else val))
+    steps.sort(key=lambda st: st.time)
+    limits = {}
+    raw_lim = data.get("rate_limit", {})
+    if not isinstance(raw_lim, dict):
+        raise _fail(src, "rate_limit", "expected a table")
+    for sig, val in raw_lim.items():
+        if sig not in SIGNALS:
+            raise _fail(src, f"rate_limit.{sig}", f"not one of {', '.join(SIGNALS)}")
+        v = _number(src, f"rate_limit.{sig}", val)
+        if v <= 0:
+            raise _fail(src, f"rate_limit.{sig}", "must be > 0")
+        limits[sig] = math.radians(v) if sig in ANGLE_SIGNALS else v
+    met = data.get("metrics", {})
+    if not isinstance(met, dict):
+        raise _fail(src, "metrics", "expected a table")
+    for k, v in met.items():
+        if k not in ("drift", "altitude_drop", "estimation"):
+            raise _fail(src, f"metrics.{k}", "unknown key (expected drift, altitude_drop, "
+                        "estimation)")
+        if not isinstance(v, bool):
+            raise _fail(src, f"metrics.{k}", "expected true or false")
+    return Scenario(
+        name=name, description=str(data.get("description", "")), duration=duration,
+        initial_position=pos, initial_euler=eul, steps=tuple(steps), rate_limits=limits,
+        drift=bool(met.get("drift", False)), altitude_drop=bool(met.get("altitude_drop", False)),
+        estimation=bool(met.get("estimation", False)), figure=str(data.get("figure", "")),
+        source=str(data.get("source", "")))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name, or a scenario TOML file; raises UserError on bad input."""
+    s = str(name_or_path)
+    if s in BUILTIN:
+        text = resources.files(__package__).joinpath(f"{s}.toml").read_text(encoding="utf-8")
+        src = f"{s}.toml (built-in)"
+    else:
+        path = Path(s)
+        if not path.is_file():
+            raise UserError(f"{s}: no such scenario (built-in: {', '.join(BUILTIN)}) or file")
+        text = path.read_text(encoding="utf-8")
+        src = str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{src}: {exc}") from None
+    return parse_scenario(data, src)
