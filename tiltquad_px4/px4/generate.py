@@ -130,8 +130,8 @@ def _method_lines(a: Allocation) -> list[str]:
         "     sharing max(|P_roll|, |P_pitch|) / sqrt(n_motors / 2) over the motor rows, yaw",
         "     scaled to a largest |coefficient| of 1, thrust to a mean motor coefficient of 1.",
         f"     One unit of command = roll {_g(a.command_wrench[0])} N m, pitch "
-        f"{_g(a.command_wrench[1])} N m, yaw {_g(a.command_wrench[2])} N m, thrust "
-        f"{_g(a.command_wrench[3])} N.",
+        f"{_g(a.command_wrench[1])} N m,",
+        f"     yaw {_g(a.command_wrench[2])} N m, thrust {_g(a.command_wrench[3])} N.",
         "Unrounded numbers:",
         f"  actuators: {cols}",
         "  us per unit: " + " ".join(_g(x) for x in a.us_per_unit),
@@ -280,15 +280,16 @@ def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: s
     head += _outputs_comment(v, a, ports)
     head += ["", "@maintainer tiltquad-px4 (generated; put the vehicle's maintainer here)", ""]
     head += _source_lines(src, command)
-    head += [f"Legacy PX4 (<= v1.13) airframe, {what}, layout {layout}: mixer {mixer}.main.mix"
-             + (f" + {mixer}.aux.mix" if layout == "main4+aux4" else " (motors and servos)") + ".",
-             f"SYS_AUTOSTART {LEGACY_AUTOSTART if not sitl else MODERN_AUTOSTART}; copy the "
-             "mixer files to etc/mixers/ (SD card) or ROMFS/px4fmu_common/mixers/."]
+    head += [f"Legacy PX4 (<= v1.13) airframe, {what}, layout {layout}:",
+             f"mixer {mixer}.main.mix"
+             + (f" + {mixer}.aux.mix" if layout == "main4+aux4" else " (motors and servos)")
+             + f"; SYS_AUTOSTART {LEGACY_AUTOSTART if not sitl else MODERN_AUTOSTART}.",
+             "Copy the mixer files to etc/mixers/ (SD card) or ROMFS/px4fmu_common/mixers/."]
     if sitl:
         head += ["Legacy SITL: PX4_SIM_MODEL=" + file_stem(v.name) + " makes rcS source this "
-                 "file; its AUX mixer never reaches the simulator,",
-                 "so motors and servos share the 8-output main mixer. SYS_CTRL_ALLOC must be "
-                 "0 (mixer path)."]
+                 "file; the AUX mixer",
+                 "never reaches the simulator, so motors and servos share the 8-output main "
+                 "mixer.", "SYS_CTRL_ALLOC must be 0 (mixer path)."]
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     if sitl:
         lines += ["param set-default MAV_TYPE 2", "param set-default SYS_CTRL_ALLOC 0", ""]
@@ -431,11 +432,13 @@ def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str)
     coup = c.coupling(a.effectiveness)
     rank = int(np.linalg.matrix_rank(coup, tol=1e-6))
     out += _coupling_lines(c, "On the full model (with KM and tilt forces) this allocation "
-                           "gives (rows: axis / unit-command wrench):", a.effectiveness)
+                           "gives", a.effectiveness)
+    out.insert(len(out) - 5, "(rows: axis produced / unit-command wrench; columns: command):")
     verdict = "controllable on all four axes" if rank == 4 else "NOT controllable on all axes"
     off = np.abs(coup - np.diag(np.diag(coup)))
-    out.append(f"  rank {rank} of 4: {verdict}; largest cross-coupling {_g(float(off.max()), 3)}"
-               " of a unit command (the rate loop removes it).")
+    out.append(f"  rank {rank} of 4: {verdict};")
+    out.append(f"  largest cross-coupling {_g(float(off.max()), 3)} of a unit command "
+               "(the rate loop removes it).")
     return out
 
 
@@ -463,7 +466,7 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
         head += ["SITL airframe: put it in ROMFS/px4fmu_common/init.d-posix/airframes/ (and "
                  "its CMakeLists.txt);",
                  f"PX4_SIM_MODEL={file_stem(v.name)} or PX4_SYS_AUTOSTART={MODERN_AUTOSTART} "
-                 "selects it. In SITL the output functions are PWM_MAIN_FUNCn.", ""]
+                 "selects it.", "In SITL the output functions are PWM_MAIN_FUNCn.", ""]
     else:
         head += ["Hardware airframe (init.d/airframes). PWM_MAIN_FUNCn drive the board's "
                  "outputs; HIL_ACT_FUNCn the same", "functions in HITL.", ""]

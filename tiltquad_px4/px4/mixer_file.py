@@ -325,7 +325,10 @@ class _Parser:
         ok = True
         for name, v in (("offset", off), ("lower limit", lo), ("upper limit", hi)):
             if abs(v) > LIMIT_RAW:
-                self.err(ln.number, f"{ln.tag}: {name} {v} is out of -10000..10000")
+                why = ("PX4 rejects the mixer beyond +-10010 (scale_check: +-1.001)"
+                       if abs(v) > LIMIT_RAW + 10 else
+                       "PX4 tolerates up to +-10010 but its outputs are clamped to -1..1")
+                self.err(ln.number, f"{ln.tag}: {name} {v} is out of -10000..10000; {why}")
                 ok = False
         if lo > hi:
             self.err(ln.number, f"{ln.tag}: lower limit {lo} is above upper limit {hi}")
