@@ -382,14 +382,10 @@ class _Parser:
             elif tag in ("R", "H"):
                 self.mixers.append(UnsupportedMixer(ln.number, tag, ln.text.strip(),
                                                     self.take_label()))
-                # the H: mixer's own S:/T:/P: lines belong to it
-                while True:
-                    nxt = self.next_tagged()
-                    if nxt is None or nxt.tag in ("M", "Z", "R", "H"):
-                        break
-                    if tag == "R":
-                        break
-                    self.pos += 1
+                if tag == "H":  # the helicopter mixer's own T:/P:/S: lines belong to it
+                    while (nxt := self.next_tagged()) is not None and \
+                            nxt.tag not in ("M", "Z", "R", "H"):
+                        self.pos += 1
             elif tag == "S":
                 self.err(ln.number, "S: line outside a mixer: no M: line declares it "
                          "(check the M: count of the block above)")
