@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
+import re
 import select
 import signal
 import sys
@@ -106,7 +107,13 @@ def main(argv: list[str] | None = None) -> int:
     else:
         _info("no airframe found: default outputs (motors 1.., servos after)")
     vehicle = load_vehicle(env.get("PX4_STANDIN_VEHICLE", "aliv3"))
-    ap = StandInAutopilot(vehicle, functions, legacy=legacy)
+    mixer = env.get("PX4_STANDIN_MIXER")
+    if mixer is None and legacy and airframe is not None:
+        m = re.search(r"^\s*set\s+MIXER\s+(\S+)", airframe.read_text(), re.M)
+        if m and Path(f"etc/mixers/{m[1]}.main.mix").is_file():
+            mixer = f"etc/mixers/{m[1]}.main.mix"       # as v1.13's rc.interface loads it
+    _info(f"mixer {mixer or 'generated ALIV3 main8 (control allocation equivalent)'}")
+    ap = StandInAutopilot(vehicle, functions, legacy=legacy, mixer_path=mixer)
     system_id = instance + 1
     ap.params.values["MAV_SYS_ID"] = float(system_id)
     stop = {"flag": False}
@@ -212,7 +219,8 @@ def _log(ulog: ULogWriter, ap, t_us: int) -> None:
     ulog.write("vehicle_local_position", t_us, *p, *v, float(est.euler[2]))
     nav = {"takeoff": 17, "hold": 4, "land": 18, "offboard": 14}[ap.mode]
     ulog.write("vehicle_status", t_us, 2 if ap.armed else 1, nav)
-    ulog.write("actuator_outputs", t_us, len(ap.pwm), *list(ap.pwm) + [0.0] * (16 - len(ap.pwm)))
+    pwm = ap.pwm if ap.armed else [900.0] * len(ap.pwm)
+    ulog.write("actuator_outputs", t_us, len(pwm), *pwm + [0.0] * (16 - len(pwm)))
 
 
 if __name__ == "__main__":

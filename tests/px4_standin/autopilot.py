@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tests.px4_standin.control import CascadedController
+from tests.px4_standin.control import FlightController
 from tests.px4_standin.estimator import StandInEstimator
 from tests.px4_standin.simlink import StaleDetector
 from tiltquad_px4.dynamics import quaternion_from_euler
@@ -54,7 +54,7 @@ class Params:
     """The few PX4 parameters the stand-in honours."""
 
     values: dict = field(default_factory=lambda: {
-        "MIS_TAKEOFF_ALT": 2.5, "MPC_TKO_SPEED": 1.0, "MPC_LAND_SPEED": 0.6,
+        "MIS_TAKEOFF_ALT": 2.5, "MPC_TKO_SPEED": 1.0, "MPC_LAND_SPEED": 0.7,
         "COM_DISARM_PRFLT": 10.0, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": 0.5,
         "MAV_SYS_ID": 1.0})
 
@@ -62,12 +62,13 @@ class Params:
 class StandInAutopilot:
     """Estimator + controllers + commander; outputs like PX4's pwm_out_sim."""
 
-    def __init__(self, vehicle, functions: dict[int, int] | None, legacy: bool = False) -> None:
+    def __init__(self, vehicle, functions: dict[int, int] | None, legacy: bool = False,
+                 mixer_path: str | None = None) -> None:
         self.vehicle = vehicle
         self.est = StandInEstimator(vehicle)
-        self.ctrl = CascadedController(vehicle)
+        self.ctrl = FlightController(vehicle, *(() if mixer_path is None else (mixer_path,)))
         self.params = Params()
-        self.params.values["MPC_THR_HOVER"] = round(self.ctrl.alloc.hover_thrust, 4)
+        self.params.values["MPC_THR_HOVER"] = round(self.ctrl.thrust_model.hover, 4)
         nm, ns = vehicle.n_motors, vehicle.n_servos
         if functions is None:       # default layout: motors 1.., servos after
             functions = {i: 101 + i for i in range(nm)}
@@ -88,8 +89,10 @@ class StandInAutopilot:
         self.stale = {k: StaleDetector() for k in ("accel", "gyro", "mag", "baro")}
         self.home_lla: tuple[float, float, float] | None = None
         self.messages: list[str] = []
-        self.pwm = self._idle_pwm()
+        self.outputs = self._idle_outputs()
         self._rates = np.zeros(3)
+        self._pos_tick = 0
+        self._pos_out = None
         self.sea_level = float(vehicle.sensors.barometer.sea_level_pressure)
 
     # -- health -------------------------------------------------------------------------------
@@ -163,6 +166,7 @@ class StandInAutopilot:
             self.pos_sp = self.est.position.copy()
             self.yaw_sp = float(self.est.euler[2])
             self.ctrl.reset()
+            self._pos_out = None
             self.say("Armed")
             return True
         if self.armed and not self.landed and not force:
@@ -189,6 +193,7 @@ class StandInAutopilot:
         self.mode = "takeoff"
         self.landed = False
         self.ctrl.reset()
+        self._pos_out = None
         self.say(f"Takeoff to {self.takeoff_alt:.1f} m")
         return True
 
@@ -222,20 +227,25 @@ class StandInAutopilot:
         self.offboard_sp = Setpoint(np.asarray(q, float), float(thrust), self.t)
 
     # -- control ------------------------------------------------------------------------------
-    def _idle_pwm(self) -> np.ndarray:
-        v = self.vehicle
-        return np.array([r.motor.pwm_min for r in v.rotors] + [s.pwm_trim for s in v.servos],
-                        float)
+    def _idle_outputs(self) -> list[float]:
+        """Mixer outputs -1..1 of a disarmed / idle vehicle: motors at min, servos centred."""
+        nm = self.vehicle.n_motors
+        return [-1.0] * nm + [0.0] * (self.ctrl.mixer.n_outputs - nm)
+
+    @property
+    def pwm(self) -> list[float]:
+        """What PX4's output driver would send, us (v in -1..1 over 1000..2000)."""
+        return [1500.0 + 500.0 * v for v in self.outputs]
 
     def _control(self, dt: float) -> None:
         est = self.est
         if not self.armed:
-            self.pwm = self._idle_pwm()
+            self.outputs = self._idle_outputs()
             return
         if self.landed and self.mode not in ("takeoff",):
             if self.t - self.armed_time > self.params.values["COM_DISARM_PRFLT"]:
                 self._disarm("(no takeoff)")
-            self.pwm = self._idle_pwm()
+            self.outputs = self._idle_outputs()
             return
         pos, vel = est.position, est.velocity
         q = est.q
@@ -254,7 +264,7 @@ class StandInAutopilot:
                     self.land_quiet_since = self.t
                 elif self.t - self.land_quiet_since > 1.0:
                     self._disarm("(landed)")
-                    self.pwm = self._idle_pwm()
+                    self.outputs = self._idle_outputs()
                     return
             else:
                 self.land_quiet_since = None
@@ -266,35 +276,42 @@ class StandInAutopilot:
                 self.pos_sp = pos.copy()
             else:
                 q_sp = sp.q
-                thrust_n = sp.thrust * self.ctrl.alloc.max_thrust
+                thrust = sp.thrust
         if self.mode != "offboard":
-            q_sp, thrust_n = self.ctrl.position(pos, vel, self.pos_sp, self.yaw_sp, dt,
-                                                vz_override)
-        self.pwm, _ = self.ctrl.attitude(q, self._rates, q_sp, thrust_n, dt)
+            # position control at half the IMU rate (PX4 runs it at the EKF output rate)
+            self._pos_tick = (self._pos_tick + 1) % 2
+            if self._pos_tick == 1 or self._pos_out is None:
+                self._pos_out = self.ctrl.position(pos, vel, self.pos_sp, self.yaw_sp, 2 * dt,
+                                                   vz_override)
+            q_sp, thrust = self._pos_out
+        else:
+            self._pos_out = None
+        self.outputs = self.ctrl.outputs(q, self._rates, q_sp, thrust, dt)
 
     # -- outputs ------------------------------------------------------------------------------
     def controls(self) -> list[float]:
-        """controls[16] as pwm_out_sim sends them (px4-interfaces.md 2.5 and 9)."""
+        """controls[16] as pwm_out_sim sends them (px4-interfaces.md 2.5 and 9).
+
+        Mixer output v (-1..1) of a motor -> (v + 1) / 2 in 0..1, of a servo -> v; modern PX4
+        puts output k on the channel whose PWM_MAIN_FUNC is Motor k / Servo k, legacy PX4 sends
+        the mixer outputs in order (unassigned channels -1 when armed).  Quantised like PX4's
+        (0.001 motors, 0.002 servos); all 0 when disarmed.
+        """
         out = [0.0] * 16
         if not self.armed:
             return out
-        v = self.vehicle
-        nm = v.n_motors
+        nm = self.vehicle.n_motors
+        v = self.outputs
         if self.legacy:
             out = [-1.0] * 16
+            for i, x in enumerate(v):
+                out[i] = round((x + 1.0) / 2.0, 3) if i < nm else round(x / 0.002) * 0.002
+            return out
         for ch, func in self.functions.items():
             if 101 <= func < 101 + nm:
-                k = func - 101
-                m = v.rotors[k].motor
-                u = (self.pwm[k] - m.pwm_min) / (m.pwm_max - m.pwm_min)
-                out[ch] = round(min(max(u, 0.0), 1.0), 3)
-            elif 201 <= func < 201 + v.n_servos:
-                k = func - 201
-                s = v.servos[k]
-                p = self.pwm[nm + k]
-                u = ((p - s.pwm_trim) / (s.pwm_max - s.pwm_trim) if p >= s.pwm_trim
-                     else (p - s.pwm_trim) / (s.pwm_trim - s.pwm_min))
-                out[ch] = round(min(max(u, -1.0), 1.0) / 0.002) * 0.002
+                out[ch] = round((v[func - 101] + 1.0) / 2.0, 3)
+            elif 201 <= func < 201 + len(v) - nm:
+                out[ch] = round(v[nm + func - 201] / 0.002) * 0.002
         return out
 
     # -- telemetry helpers --------------------------------------------------------------------

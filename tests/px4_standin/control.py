@@ -1,38 +1,30 @@
-"""PX4-style cascaded controllers and the allocation of the stand-in -- TEST STAND-IN.
+"""Flight control of the stand-in -- TEST STAND-IN.
 
-Position P -> velocity PI -> thrust vector -> attitude P (quaternion error) -> rate PI ->
-torque -> allocation.  The allocation is the pseudo-inverse of the vehicle's linearised
-effectiveness (roll, pitch, yaw moments and vertical force per us of PWM about the hover
-trim, :func:`tiltquad_px4.linear.linearize`), so the servos take the yaw as on the ALIV3.
+Position P -> velocity PI -> thrust vector (PX4's multicopter position controller structure,
+written here because the project has no position controller for PX4), then the project's
+PX4-style attitude/rate cascade (:class:`tiltquad_px4.control.CascadeController`) and the
+project's generated mixer (``mixers/tilt_quad_main8.main.mix`` evaluated by
+:mod:`tiltquad_px4.px4.mixer_file`), as PX4 would run them.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from tiltquad_px4.dynamics import rotation_matrix
-from tiltquad_px4.linear import linearize
+from tiltquad_px4.control import CascadeController, CascadeGains
+from tiltquad_px4.px4.mixer_file import read_mixer_file
 
-
-def _qconj(q):
-    return np.array([q[0], -q[1], -q[2], -q[3]])
+#: the generated 8-output mixer of the built-in ALIV3
+DEFAULT_MIXER = Path(__file__).resolve().parents[2] / "mixers" / "tilt_quad_main8.main.mix"
 
 
 def cross3(a, b) -> np.ndarray:
     """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]])
-
-
-def _qmul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
 def quaternion_from_matrix(R) -> np.ndarray:
@@ -54,49 +46,69 @@ def quaternion_from_matrix(R) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-class Allocation:
-    """Torque + collective thrust -> PWM through the linearised effectiveness about hover."""
+class FastMixer:
+    """The parsed mixer file's simple mixers evaluated in one vectorised step.
+
+    Same formula as :meth:`tiltquad_px4.px4.mixer_file.MixerFile.evaluate` (each input scaled
+    and clamped, summed, output scaled and clamped), in double precision; reads group 0
+    indices 0-3 (roll, pitch, yaw, thrust), other controls are 0.
+    """
+
+    def __init__(self, mixer_file) -> None:
+        rows, idx, sc = [], [], []
+        out = []
+        for j, m in enumerate(mixer_file.mixers):
+            out.append(m.output.values if hasattr(m, "output") else (1, 1, 0, 0, 0))
+            for c in getattr(m, "inputs", ()):
+                rows.append(j)
+                idx.append(c.index if c.group == 0 and c.index < 4 else 4)
+                sc.append(c.scaler.values)
+        self.n_outputs = len(mixer_file.mixers)
+        self.rows = np.array(rows, dtype=int)
+        self.idx = np.array(idx, dtype=int)
+        self.sc = np.array(sc, dtype=float).reshape(-1, 5)
+        self.out = np.array(out, dtype=float)
+
+    def __call__(self, roll: float, pitch: float, yaw: float, thrust: float) -> np.ndarray:
+        u = np.clip(np.array([roll, pitch, yaw, thrust, 0.0]), -1.0, 1.0)
+        x = u[self.idx]
+        s = self.sc
+        y = np.clip(np.where(x < 0, x * s[:, 0], x * s[:, 1]) + s[:, 2], s[:, 3], s[:, 4])
+        total = np.bincount(self.rows, weights=y, minlength=self.n_outputs)
+        o = self.out
+        return np.clip(np.where(total < 0, total * o[:, 0], total * o[:, 1]) + o[:, 2],
+                       o[:, 3], o[:, 4])
+
+
+class ThrustModel:
+    """Normalised thrust command u (mixer input 0..1, motors at PWM_MIN + u range) <-> N."""
 
     def __init__(self, vehicle) -> None:
-        lin = linearize(vehicle)
-        self.trim_pwm = np.asarray(lin.trim.pwm, float)
-        E = np.asarray(lin.effectiveness, float)
-        self.B = E[[0, 1, 2, 5], :]                 # Mx, My, Mz, Fz per us
-        self.pinv = np.linalg.pinv(self.B)
+        self.rotors = [(r.propeller.kt, r.motor) for r in vehicle.rotors]
+        m = self.rotors[0][1]
+        self.n = len(self.rotors)
+        self.kt = self.rotors[0][0]
+        self.gain, self.pwm_zero = m.gain, m.pwm_zero
+        self.pwm_min, self.pwm_max = m.pwm_min, m.pwm_max
+        self.hover = self.command(vehicle.mass * vehicle.gravity)
+
+    def command(self, thrust_n: float) -> float:
+        """u giving ``thrust_n`` in steady state (T = n kt w^2, w = gain (pwm - pwm_zero))."""
+        w = math.sqrt(max(thrust_n, 0.0) / (self.n * self.kt))
+        pwm = w / self.gain + self.pwm_zero
+        return min(max((pwm - self.pwm_min) / (self.pwm_max - self.pwm_min), 0.0), 1.0)
+
+
+class FlightController:
+    """Position loops (here) + the project's attitude/rate cascade + the generated mixer."""
+
+    def __init__(self, vehicle, mixer_path: str | Path = DEFAULT_MIXER) -> None:
         self.mass = float(vehicle.mass)
         self.g = float(vehicle.gravity)
-        self.lo = np.array([r.motor.pwm_min for r in vehicle.rotors]
-                           + [s.pwm_min for s in vehicle.servos], float)
-        self.hi = np.array([r.motor.pwm_max for r in vehicle.rotors]
-                           + [s.pwm_max for s in vehicle.servos], float)
-        self.n_motors = vehicle.n_motors
-        # full collective thrust (all motors at pwm_max, steady state) for thrust 0..1 setpoints
-        tmax = 0.0
-        for r in vehicle.rotors:
-            m = r.motor
-            w = m.gain * (m.pwm_max - m.pwm_zero)
-            tmax += r.propeller.kt * w * w
-        self.max_thrust = tmax
-        self.hover_thrust = self.mass * self.g / tmax
-
-    def pwm(self, torque, thrust_n: float) -> np.ndarray:
-        """PWM for body torques [N m] and a collective thrust [N] (up, along -z body)."""
-        wrench = np.array([torque[0], torque[1], torque[2], -thrust_n + self.mass * self.g])
-        return np.clip(self.trim_pwm + self.pinv @ wrench, self.lo, self.hi)
-
-
-class CascadedController:
-    """Position -> velocity -> attitude -> rate loops (PX4's multicopter structure)."""
-
-    def __init__(self, vehicle) -> None:
-        self.inertia = np.asarray(vehicle.inertia, float)
-        self.mass = float(vehicle.mass)
-        self.g = float(vehicle.gravity)
-        self.alloc = Allocation(vehicle)
-        self.att_p = np.array([4.0, 4.0, 2.5])
-        self.rate_p = np.array([9.0, 9.0, 6.0])
-        self.rate_i = np.array([2.0, 2.0, 1.0])
-        self.rate_max = np.radians([180.0, 180.0, 200.0])
+        self.thrust_model = ThrustModel(vehicle)
+        self.cascade = CascadeController(CascadeGains(hover_thrust=self.thrust_model.hover))
+        self.mixer_file = read_mixer_file(mixer_path)
+        self.mixer = FastMixer(self.mixer_file)
         self.pos_p = np.array([0.6, 0.6, 1.2])
         self.vel_p = np.array([1.2, 1.2, 4.0])
         self.vel_i = np.array([0.2, 0.2, 1.5])
@@ -105,11 +117,11 @@ class CascadedController:
         self.reset()
 
     def reset(self) -> None:
-        self.rate_int = np.zeros(3)
         self.vel_int = np.zeros(3)
+        self.cascade.reset()
 
     def position(self, pos, vel, pos_sp, yaw_sp: float, dt: float, vz_sp_override=None):
-        """Position/velocity loops -> (attitude quaternion setpoint, thrust [N])."""
+        """Position/velocity loops -> (attitude quaternion setpoint, thrust command 0..1)."""
         vel_sp = np.clip(self.pos_p * (np.asarray(pos_sp) - pos), -self.vel_max, self.vel_max)
         if vz_sp_override is not None:
             vel_sp[2] = vz_sp_override
@@ -124,23 +136,18 @@ class CascadedController:
         if horiz > max_h:
             f[0] *= max_h / horiz
             f[1] *= max_h / horiz
-        z_b = -f / np.linalg.norm(f)
+        norm = float(np.linalg.norm(f))
+        z_b = -f / norm
         x_c = np.array([math.cos(yaw_sp), math.sin(yaw_sp), 0.0])
         y_b = cross3(z_b, x_c)
         y_b /= np.linalg.norm(y_b)
         x_b = cross3(y_b, z_b)
         q_sp = quaternion_from_matrix(np.column_stack([x_b, y_b, z_b]))
-        return q_sp, float(np.linalg.norm(f))
+        return q_sp, self.thrust_model.command(norm)
 
-    def attitude(self, q, rates, q_sp, thrust_n: float, dt: float):
-        """Attitude + rate loops -> PWM of all actuators."""
-        q_err = _qmul(_qconj(q), q_sp)
-        if q_err[0] < 0:
-            q_err = -q_err
-        rate_sp = np.clip(2.0 * self.att_p * q_err[1:], -self.rate_max, self.rate_max)
-        err = rate_sp - rates
-        self.rate_int = np.clip(self.rate_int + err * dt, -0.5, 0.5)
-        alpha = self.rate_p * err + self.rate_i * self.rate_int
-        w = np.asarray(rates)
-        torque = self.inertia @ alpha + cross3(w, self.inertia @ w)
-        return self.alloc.pwm(torque, thrust_n), rotation_matrix(q)
+    def outputs(self, q, rates, q_sp, thrust: float, dt: float) -> list[float]:
+        """The project's cascade (attitude P, rate PID) and the mixer -> outputs -1..1."""
+        c = self.cascade
+        torque = c.rates(rates, c.attitude(q, q_sp), dt)
+        return list(self.mixer(float(torque[0]), float(torque[1]), float(torque[2]),
+                               float(thrust)))

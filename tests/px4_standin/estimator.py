@@ -1,32 +1,19 @@
 """State estimate of the stand-in autopilot -- TEST STAND-IN.
 
-Attitude: complementary filter (gyro integration, accelerometer tilt and magnetometer heading
-corrections).  Position/velocity: per-axis Kalman filters (position, velocity, accelerometer
-bias) driven by the accelerometer, corrected by the barometer (down) and GPS (north, east).
+Attitude: the project's quaternion complementary filter
+(:class:`tiltquad_px4.estimation.QuaternionAttitudeFilter`, 3-D magnetometer model).
+Height: the project's accelerometer-aided altitude KF
+(:class:`tiltquad_px4.estimation.AcceleratedAltitudeKf`) on the barometer.
+North/east: a small per-axis KF (position, velocity, accel bias) on the accelerometer and GPS
+(what PX4's EKF2 does with GPS; the project has no horizontal estimator).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from tiltquad_px4.dynamics import euler_from_quaternion, quaternion_from_euler, rotation_matrix
-
-
-def cross3(a, b) -> np.ndarray:
-    """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
-def _qmul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+from tiltquad_px4.dynamics import rotation_matrix
+from tiltquad_px4.estimation import AcceleratedAltitudeKf, QuaternionAttitudeFilter
 
 
 class AxisFilter:
@@ -47,27 +34,23 @@ class AxisFilter:
         self.P = F @ self.P @ F.T + self.qa * np.outer(G, G) + np.diag([0.0, 0.0, self.qb * dt])
 
     def correct(self, index: int, value: float, variance: float) -> None:
-        H = np.zeros(3)
-        H[index] = 1.0
         S = self.P[index, index] + variance
         K = self.P[:, index] / S
         self.x = self.x + K * (value - self.x[index])
-        self.P = self.P - np.outer(K, H @ self.P)
+        self.P = self.P - np.outer(K, self.P[index, :])
 
 
 class StandInEstimator:
-    """Attitude + NED position/velocity from the HIL sensors (stand-in's own estimator)."""
+    """Attitude + NED position/velocity from the HIL sensors."""
 
     def __init__(self, vehicle) -> None:
         s = vehicle.sensors
-        self.field_ned = np.asarray(s.magnetometer.field_ned, float)
-        self.declination = math.atan2(self.field_ned[1], self.field_ned[0])
         self.g = float(vehicle.gravity)
-        self.q = np.array([1.0, 0.0, 0.0, 0.0])
+        self.attitude = QuaternionAttitudeFilter(self.g, np.asarray(s.magnetometer.field_ned))
         self.attitude_ok = False
-        self.gyro_bias = np.zeros(3)
-        self.axes = [AxisFilter(0.35, 0.02), AxisFilter(0.35, 0.02), AxisFilter(0.35, 0.02)]
-        self.baro_var = (float(s.barometer.noise_rms) * 0.085) ** 2 + 0.01   # m^2 (dh/dp)
+        baro_sigma_m = float(s.barometer.noise_rms) * 0.085          # dh/dp near sea level
+        self.height = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=0.05, bias_sigma=0.01)
+        self.axes = [AxisFilter(0.35, 0.02), AxisFilter(0.35, 0.02)]
         self.gps_pos_var = np.asarray(s.gps.position_noise, float) ** 2 + 0.05
         self.gps_vel_var = float(s.gps.velocity_noise) ** 2 + 0.01
         self.baro_ref: float | None = None
@@ -75,18 +58,14 @@ class StandInEstimator:
         self.gps_ok_since: float | None = None
         self.origin: tuple[float, float, float] | None = None   # lat, lon, alt of the first fix
         self.last_mag = None
-        self.accel_ned = np.zeros(3)
 
-    # -- attitude -----------------------------------------------------------------------------
-    def _init_attitude(self, accel, mag) -> None:
-        fx, fy, fz = accel
-        roll = math.atan2(-fy, -fz)
-        pitch = math.atan2(fx, math.hypot(fy, fz))
-        q0 = quaternion_from_euler(roll, pitch, 0.0)
-        m_e = rotation_matrix(q0) @ np.asarray(mag, float)
-        yaw = self.declination - math.atan2(m_e[1], m_e[0])
-        self.q = quaternion_from_euler(roll, pitch, yaw)
-        self.attitude_ok = True
+    @property
+    def q(self) -> np.ndarray:
+        return self.attitude.q
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        return self.attitude.bias
 
     def update_imu(self, t: float, dt: float, accel, gyro, mag) -> None:
         """One IMU sample (and a magnetometer sample when ``mag`` is not None)."""
@@ -95,32 +74,15 @@ class StandInEstimator:
             self.last_mag = np.asarray(mag, float)
         if not self.attitude_ok:
             if self.last_mag is not None:
-                self._init_attitude(accel, self.last_mag)
+                self.attitude.initialise(accel, self.last_mag)
+                self.attitude_ok = True
             return
-        R = rotation_matrix(self.q)
-        w = np.asarray(gyro, float) - self.gyro_bias
-        corr = np.zeros(3)
-        na = np.linalg.norm(accel)
-        if 0.5 * self.g < na < 1.5 * self.g:
-            v_meas = -accel / na
-            v_est = R[2, :]                                  # R^T e3
-            corr += 0.3 * cross3(v_meas, v_est)
-        if mag is not None:
-            m_e = R @ self.last_mag
-            err = math.atan2(m_e[1], m_e[0]) - self.declination   # heading error (measured)
-            err = (err + math.pi) % (2 * math.pi) - math.pi
-            corr -= 0.5 * err * R[2, :]
-        self.gyro_bias -= 0.002 * corr * dt
-        w = w + corr
-        dq = _qmul(self.q, np.array([0.0, 0.5 * w[0] * dt, 0.5 * w[1] * dt, 0.5 * w[2] * dt]))
-        q = self.q + dq
-        self.q = q / np.linalg.norm(q)
-        # translation prediction
-        R = rotation_matrix(self.q)
-        a_ned = R @ accel + np.array([0.0, 0.0, self.g])
-        self.accel_ned = a_ned
-        for i in range(3):
-            self.axes[i].predict(a_ned[i], dt)
+        self.attitude.update(np.asarray(gyro, float), accel,
+                             None if mag is None else self.last_mag, dt)
+        a_ned = rotation_matrix(self.attitude.q) @ accel + np.array([0.0, 0.0, self.g])
+        self.height.predict(a_ned[2], dt)
+        self.axes[0].predict(a_ned[0], dt)
+        self.axes[1].predict(a_ned[1], dt)
 
     def update_baro(self, altitude_m: float) -> None:
         """Barometric altitude [m AMSL]; the first samples set the reference (home)."""
@@ -129,7 +91,7 @@ class StandInEstimator:
             if len(self._baro_init) >= 10:
                 self.baro_ref = float(np.mean(self._baro_init))
             return
-        self.axes[2].correct(0, -(altitude_m - self.baro_ref), self.baro_var)
+        self.height.correct(altitude_m - self.baro_ref)
 
     def update_gps(self, t: float, fix_type: int, north: float, east: float,
                    vel_ned, origin_lla) -> None:
@@ -143,24 +105,21 @@ class StandInEstimator:
             self.origin = origin_lla
             self.axes[0].x[0] = north
             self.axes[1].x[0] = east
-        self.axes[0].correct(0, north, self.gps_pos_var[0])
-        self.axes[1].correct(0, east, self.gps_pos_var[1])
-        self.axes[0].correct(1, vel_ned[0], self.gps_vel_var)
-        self.axes[1].correct(1, vel_ned[1], self.gps_vel_var)
-        self.axes[2].correct(1, vel_ned[2], self.gps_vel_var * 4.0)
+        for i, (p, v) in enumerate(((north, vel_ned[0]), (east, vel_ned[1]))):
+            self.axes[i].correct(0, p, self.gps_pos_var[i])
+            self.axes[i].correct(1, v, self.gps_vel_var)
 
-    # -- outputs ------------------------------------------------------------------------------
     @property
     def position(self) -> np.ndarray:
-        return np.array([a.x[0] for a in self.axes])
+        return np.array([self.axes[0].x[0], self.axes[1].x[0], -self.height.height])
 
     @property
     def velocity(self) -> np.ndarray:
-        return np.array([a.x[1] for a in self.axes])
+        return np.array([self.axes[0].x[1], self.axes[1].x[1], -self.height.climb_rate])
 
     @property
     def euler(self) -> np.ndarray:
-        return euler_from_quaternion(self.q)
+        return self.attitude.euler
 
     def position_ok(self, t: float) -> bool:
         return (self.attitude_ok and self.baro_ref is not None and self.gps_ok_since is not None
