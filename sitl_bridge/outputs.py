@@ -220,8 +220,8 @@ class ActuatorCommands:
                 names = list(getattr(self.vehicle, "actuator_names", []))
                 i = bad[0]
                 name = names[i] if i < len(names) else f"actuator {i + 1}"
-                c.first_problem = (f"controls[{self._chan[i]}] ({name}) = {u[i]!r} outside "
-                                   f"{lo[i]:g}..1")
+                c.first_problem = (f"controls[{self._chan[i]}] ({name}) = {float(u[i]):g} "
+                                   f"outside {lo[i]:g}..1")
             if self.bad_controls == "reject":
                 c.rejected_messages += 1
                 return self.pwm
