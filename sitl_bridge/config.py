@@ -58,8 +58,17 @@ class BridgeConfig:
     reply_period_us : int
         Shortest interval between PX4's actuator replies (1 / IMU_INTEG_RATE = 4000 us).
     speed : float
-        Real-time factor of the free-running mode and of lockstep's free run before PX4's
-        first reply (0 = as fast as possible).
+        Real-time factor cap: of the free-running mode, and of lockstep once PX4 answers
+        (0 = as fast as possible: PX4 sets the pace).
+    free_run_speed : float
+        Real-time factor of lockstep's free run before PX4's first reply (PX4 needs about
+        1 s of simulated sensors before it answers; running far ahead of its start-up would
+        hand it a backlog).  0 = unpaced.
+    free_run_max_s : float
+        Longest lockstep free run: past this simulated time without PX4's first reply the
+        bridge waits for it (up to the stall timeout).  Real PX4 first answers after about
+        1 s (v1.13: 0.5 s); the bound keeps the bridge from running far ahead of PX4, so the
+        run does not depend on how fast PX4 starts (lockstep determinism).  0 = no bound.
     stall_timeout_s : float
         Wall time to wait for a due actuator message before a lockstep stall is reported.
     stall_action : {"error", "continue"}
@@ -96,6 +105,8 @@ class BridgeConfig:
     plant_dt: float = 0.001
     reply_period_us: int = 4000
     speed: float = 1.0
+    free_run_speed: float = 1.0
+    free_run_max_s: float = 2.0
     stall_timeout_s: float = 10.0
     stall_action: str = "error"
     on_disconnect: str = "exit"
@@ -133,6 +144,10 @@ class BridgeConfig:
             bad("sensor_rate_hz", "sensor period must be a whole number of microseconds")
         if self.speed < 0:
             bad("speed", "must be >= 0")
+        if self.free_run_speed < 0:
+            bad("free_run_speed", "must be >= 0")
+        if self.free_run_max_s < 0:
+            bad("free_run_max_s", "must be >= 0")
         if self.stall_timeout_s <= 0:
             bad("stall_timeout_s", "must be > 0")
         if self.stall_action not in ("error", "continue"):

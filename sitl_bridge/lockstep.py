@@ -23,13 +23,14 @@ from dataclasses import dataclass
 class LockstepStall(RuntimeError):
     """No actuator message within the stall timeout while one was due."""
 
-    def __init__(self, step: int, sim_time_us: int, timeout_s: float) -> None:
+    def __init__(self, step: int, sim_time_us: int, timeout_s: float, why: str = "") -> None:
         self.step = step
         self.sim_time_us = sim_time_us
         self.timeout_s = timeout_s
         super().__init__(
             f"lockstep stall: no HIL_ACTUATOR_CONTROLS within {timeout_s:g} s (wall) after "
-            f"step {step} (simulated time {sim_time_us / 1e6:.3f} s)")
+            f"step {step} (simulated time {sim_time_us / 1e6:.3f} s)" + (f": {why}" if why
+                                                                          else ""))
 
 
 @dataclass

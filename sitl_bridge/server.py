@@ -58,6 +58,7 @@ class SessionSummary:
     link: dict = field(default_factory=dict)
     controls: dict = field(default_factory=dict)
     final_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    final_pwm: tuple[float, ...] = ()
 
     @property
     def steps_per_second(self) -> float:
@@ -308,6 +309,7 @@ class _Session:
                           "out_of_range_values": c.out_of_range_values,
                           "rejected_messages": c.rejected_messages}
             s.final_position = tuple(float(x) for x in self.plant.position)
+            s.final_pwm = tuple(float(x) for x in self.pwm)
             if self.rec is not None:
                 self.rec.close()
                 self.bridge.progress(f"recording closed: {self.record_path}")
@@ -344,8 +346,10 @@ class _Session:
         every = cfg.record_every
         lockstep = cfg.lockstep
         timeout = cfg.stall_timeout_s
+        free_run_max_us = int(round(cfg.free_run_max_s * 1e6))
         pace_t0_us = 0
         pace_wall0 = time.monotonic()
+        pace_started = False
         last_progress = pace_wall0
         nm = self.bridge.vehicle.n_motors
         while end_us is None or self.t_us < end_us:
@@ -359,6 +363,18 @@ class _Session:
                 self._record(sample, nm)
             self._poll(0.0)
             waited = 0.0
+            if lockstep and not policy.started and free_run_max_us and \
+                    self.t_us >= free_run_max_us:
+                w0 = time.monotonic()
+                while not policy.started:
+                    left = timeout - (time.monotonic() - w0)
+                    if left <= 0:
+                        self.summary.stalls += 1
+                        raise LockstepStall(self.step, self.t_us, timeout,
+                                            "PX4 has not started answering (free run limit "
+                                            f"{cfg.free_run_max_s:g} s)")
+                    self._poll(left)
+                waited = time.monotonic() - w0
             if lockstep and policy.must_wait(self.t_us):
                 w0 = time.monotonic()
                 while policy.must_wait(self.t_us):
@@ -377,8 +393,13 @@ class _Session:
                         break
                     self._poll(left)
                 waited = time.monotonic() - w0
-            elif speed > 0:
-                target = pace_wall0 + (self.t_us - pace_t0_us) / 1e6 / speed
+            # pacing: the real-time factor cap (lockstep before PX4 answers: free_run_speed)
+            pace = speed if (policy.started or not lockstep) else cfg.free_run_speed
+            if policy.started != pace_started:          # restart the pacing clock
+                pace_started = policy.started
+                pace_t0_us, pace_wall0 = self.t_us, time.monotonic()
+            elif pace > 0:
+                target = pace_wall0 + (self.t_us - pace_t0_us) / 1e6 / pace
                 while True:
                     left = target - time.monotonic()
                     if left <= 0:

@@ -18,7 +18,8 @@ from tiltquad_px4.recording import read_recording
 
 
 def _cfg(**kw) -> BridgeConfig:
-    base = dict(port=0, speed=0.0, stall_timeout_s=2.0, wait_for_heartbeat_s=2.0)
+    base = dict(port=0, speed=0.0, free_run_speed=0.0, free_run_max_s=0.0, stall_timeout_s=2.0,
+                wait_for_heartbeat_s=2.0)
     base.update(kw)
     return BridgeConfig(**base)
 
@@ -64,7 +65,7 @@ def test_handshake_rates_and_free_run(aliv3, tmp_path):
 
 
 def test_lockstep_waits_for_due_reply(aliv3):
-    bt = BridgeThread(aliv3, _cfg(duration_s=3.0, speed=10.0))
+    bt = BridgeThread(aliv3, _cfg(duration_s=3.0, free_run_speed=10.0))
     px4 = FakePx4(bt.port)
     _sensors_until(px4, 1_000_000)              # free run until PX4 "starts"
     m = px4.recv_type("HIL_SENSOR")
@@ -88,7 +89,7 @@ def test_lockstep_waits_for_due_reply(aliv3):
 
 def test_sensor_step_below_reply_period_does_not_deadlock(aliv3):
     # 1 kHz sensors: PX4 answers only every 4th message (section 9)
-    bt = BridgeThread(aliv3, _cfg(sensor_rate_hz=1000.0, duration_s=2.5, speed=10.0))
+    bt = BridgeThread(aliv3, _cfg(sensor_rate_hz=1000.0, duration_s=2.5, free_run_speed=10.0))
     px4 = FakePx4(bt.port)
     last_reply = None
     n = 0
@@ -111,7 +112,7 @@ def test_sensor_step_below_reply_period_does_not_deadlock(aliv3):
 
 
 def test_stall_is_reported_with_step_and_time(aliv3, tmp_path):
-    bt = BridgeThread(aliv3, _cfg(stall_timeout_s=0.3, speed=10.0,
+    bt = BridgeThread(aliv3, _cfg(stall_timeout_s=0.3, free_run_speed=10.0,
                                   record_path=str(tmp_path / "s.mcap")))
     px4 = FakePx4(bt.port)
     m = _sensors_until(px4, 1_200_000)[-1]
@@ -160,7 +161,7 @@ def test_garbage_and_other_systems_are_ignored_and_counted(aliv3):
 
 @pytest.mark.parametrize("policy", ["clamp", "reject"])
 def test_nan_and_out_of_range_controls(aliv3, policy):
-    bt = BridgeThread(aliv3, _cfg(bad_controls=policy, duration_s=1.5, speed=10.0))
+    bt = BridgeThread(aliv3, _cfg(bad_controls=policy, duration_s=1.5, free_run_speed=10.0))
     px4 = FakePx4(bt.port)
     m = _sensors_until(px4, 1_000_000)[-1]
     bad = [math.nan, 1.7, 0.2, -0.4] + [2.0, -3.0, 0.0, 0.0] + [0.0] * 8
@@ -174,10 +175,11 @@ def test_nan_and_out_of_range_controls(aliv3, policy):
         t = m.time_usec
     px4.close()
     bt.join()
+    assert bt.error is None
     s = bt.sessions[0]
     c = s.controls
     assert c["nan_values"] == c["messages"] and c["out_of_range_values"] == 4 * c["messages"]
-    pwm = bt.bridge.plant._pwm
+    pwm = np.array(bt.sessions[0].final_pwm)
     if policy == "clamp":
         assert c["rejected_messages"] == 0
         assert pwm[:4] == pytest.approx([1000.0, 2000.0, 1200.0, 1000.0])  # NaN: stop
@@ -205,7 +207,7 @@ def test_port_in_use_is_a_clear_error(aliv3):
 def test_channel_map_applies(aliv3):
     # servo theta4 on channel 0, motor1 on channel 7 ...: a reversed map
     omap = OutputMap("modern", tuple(range(7, -1, -1)), 4)
-    bt = BridgeThread(aliv3, _cfg(duration_s=1.5, speed=10.0), output_map=omap)
+    bt = BridgeThread(aliv3, _cfg(duration_s=1.5, free_run_speed=10.0), output_map=omap)
     px4 = FakePx4(bt.port)
     m = _sensors_until(px4, 1_000_000)[-1]
     ctl = [0.0] * 16
@@ -221,5 +223,5 @@ def test_channel_map_applies(aliv3):
         t = m.time_usec
     px4.close()
     bt.join()
-    pwm = bt.bridge.plant._pwm
+    pwm = np.array(bt.sessions[0].final_pwm)
     assert pwm[0] == 1500.0 and pwm[7] == 1000.0 and pwm[1] == 1000.0 and pwm[4] == 1500.0

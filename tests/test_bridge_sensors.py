@@ -31,13 +31,19 @@ def _collect(px4: FakePx4, until_us: int, reply_from_us: int | None = None, cont
                 return out
 
 
+def _cfg(**kw) -> BridgeConfig:
+    base = dict(port=0, speed=0.0, free_run_speed=0.0, free_run_max_s=0.0)
+    base.update(kw)
+    return BridgeConfig(**base)
+
+
 def _isa_hpa(alt_m: float, p0: float) -> float:
     return p0 * (1.0 - alt_m / 44330.0) ** 5.255 / 100.0
 
 
 def test_at_rest_level(aliv3):
     home = Home(38.737, -9.139, 100.0)
-    bt = BridgeThread(aliv3, BridgeConfig(port=0, speed=0.0, duration_s=1.0, home=home))
+    bt = BridgeThread(aliv3, _cfg(duration_s=1.0, home=home))
     px4 = FakePx4(bt.port)
     got = _collect(px4, 1_000_000)
     bt.join()
@@ -74,7 +80,7 @@ def test_mag_rotates_with_the_body(aliv3):
         p.reset(euler=euler)
         return p
 
-    bt = BridgeThread(aliv3, BridgeConfig(port=0, speed=0.0, duration_s=0.5),
+    bt = BridgeThread(aliv3, _cfg(duration_s=0.5),
                       plant_factory=rotated)
     px4 = FakePx4(bt.port)
     got = _collect(px4, 500_000)
@@ -89,7 +95,7 @@ def test_mag_rotates_with_the_body(aliv3):
 
 
 def test_full_throttle_climbs_and_pressure_falls(aliv3):
-    bt = BridgeThread(aliv3, BridgeConfig(port=0, speed=10.0, duration_s=3.0))
+    bt = BridgeThread(aliv3, _cfg(free_run_speed=10.0, duration_s=3.0))
     px4 = FakePx4(bt.port)
     full = [1.0] * 4 + [0.0] * 12                          # all motors full, servos centred
     got = _collect(px4, 3_000_000, reply_from_us=1_000_000, controls=full)
@@ -109,7 +115,7 @@ def test_full_throttle_climbs_and_pressure_falls(aliv3):
 
 
 def test_noise_off_gives_constant_readings(aliv3):
-    bt = BridgeThread(aliv3, BridgeConfig(port=0, speed=0.0, duration_s=0.4, noise=False))
+    bt = BridgeThread(aliv3, _cfg(duration_s=0.4, noise=False))
     px4 = FakePx4(bt.port)
     got = _collect(px4, 400_000)
     bt.join()

@@ -119,16 +119,16 @@ class StandInAutopilot:
         gyro = (m.xgyro, m.ygyro, m.zgyro)
         mag = (m.xmag, m.ymag, m.zmag) if (f & 448) == 448 else None
         if (f & 7) == 7:
-            self.stale["accel"].update(accel)
+            self.stale["accel"].update(t, accel)
         if (f & 56) == 56:
-            self.stale["gyro"].update(gyro)
+            self.stale["gyro"].update(t, gyro)
         if mag is not None:
-            self.stale["mag"].update(mag)
+            self.stale["mag"].update(t, mag)
         stale_mag = self.stale["mag"].stale
         self.est.update_imu(t, dt, accel, gyro, None if stale_mag else mag)
         self._rates = np.asarray(gyro, float) - self.est.gyro_bias
         if (f & 6656) == 6656:                    # baro used only with bits 9, 11 and 12
-            self.stale["baro"].update((m.abs_pressure,))
+            self.stale["baro"].update(t, (m.abs_pressure,))
             p = m.abs_pressure * 100.0
             alt = 44330.0 * (1.0 - (p / self.sea_level) ** (1.0 / 5.255))
             self.est.update_baro(alt)

@@ -123,4 +123,4 @@ class StandInEstimator:
 
     def position_ok(self, t: float) -> bool:
         return (self.attitude_ok and self.baro_ref is not None and self.gps_ok_since is not None
-                and t - self.gps_ok_since >= 1.0)
+                and t - self.gps_ok_since >= 2.0)

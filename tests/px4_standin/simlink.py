@@ -13,8 +13,8 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 REPLY_PERIOD_US = 4000
 #: PX4's first actuator message comes about 1 s of simulated time after the first sensor message
 FIRST_REPLY_AFTER_US = 1_000_000
-#: identical consecutive samples after which a sensor counts as stale
-STALE_SAMPLES = 100
+#: simulated time of identical consecutive samples after which a sensor counts as stale
+STALE_AFTER_S = 0.5
 
 
 def connect(host: str, port: int, timeout_s: float = 30.0) -> socket.socket:
@@ -58,19 +58,19 @@ class ReplyGate:
 class StaleDetector:
     """Flags a sensor whose value repeats exactly (PX4 rejects noise-free sensors as stale)."""
 
-    def __init__(self, samples: int = STALE_SAMPLES) -> None:
-        self.samples = samples
+    def __init__(self, after_s: float = STALE_AFTER_S) -> None:
+        self.after_s = after_s
         self.last: tuple | None = None
-        self.repeats = 0
+        self.since: float | None = None
         self.stale = False
 
-    def update(self, value: tuple) -> bool:
+    def update(self, t: float, value: tuple) -> bool:
+        """One sample at simulated time ``t``; True while the value has not changed."""
         if value == self.last:
-            self.repeats += 1
-            if self.repeats >= self.samples:
+            if self.since is not None and t - self.since >= self.after_s:
                 self.stale = True
         else:
-            self.repeats = 0
+            self.since = t
             self.stale = False
         self.last = value
         return self.stale
