@@ -78,8 +78,13 @@ class Airframe:
         return cls(p, int(m[1]), m[2], mixer)
 
 
-def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path) -> Path:
-    """Lay out ``workdir/etc`` (links into the build, plus our airframe/mixer); returns it."""
+def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,
+                    mixers: tuple[Path, ...] = ()) -> Path:
+    """Lay out ``workdir/etc`` (links into the build, plus our airframe/mixer); returns it.
+
+    A legacy airframe's ``MIXER`` file (``<MIXER>.main.mix``) is taken from ``mixers`` or from
+    the airframe's folder and put in ``etc/mixers/`` where v1.13's rc.interface loads it.
+    """
     etc = workdir / "etc"
     etc.mkdir(parents=True)
     special = {"init.d-posix", "mixers"}
@@ -109,8 +114,10 @@ def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path) -
         shutil.copyfile(airframe.path, target)
         # PX4's CMake lists airframes for the build; the runtime script looks the file up
         if airframe.mixer:
+            given = {Path(m).name: Path(m) for m in mixers}
             for suffix in (".main.mix", ".aux.mix"):
-                mix = airframe.path.with_name(airframe.mixer + suffix)
+                name = airframe.mixer + suffix
+                mix = given.get(name, airframe.path.with_name(name))
                 if mix.is_file():
                     dest = mixers / mix.name
                     if dest.exists() or dest.is_symlink():
@@ -118,7 +125,8 @@ def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path) -
                     shutil.copyfile(mix, dest)
                 elif suffix == ".main.mix":
                     raise UserError(f"--airframe {airframe.path}: sets MIXER {airframe.mixer} "
-                                    f"but {mix} is missing (put the mixer next to the airframe)")
+                                    f"but {mix} is missing (give it with --mixer or put it "
+                                    f"next to the airframe)")
     return etc
 
 

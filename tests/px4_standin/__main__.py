@@ -193,7 +193,10 @@ def main(argv: list[str] | None = None) -> int:
             for lk in links:
                 if lk.sock in r:
                     for m in lk.receive():
-                        telem.handle(lk, m)
+                        try:
+                            telem.handle(lk, m)
+                        except (ValueError, TypeError, OverflowError) as exc:
+                            _err(f"bad {m.get_type()} ignored: {exc}")
             while ap.messages and len(ap.messages) > getattr(main, "_logged", 0):
                 idx = getattr(main, "_logged", 0)
                 main._logged = idx + 1

@@ -193,9 +193,11 @@ class Telemetry:
 
     def _command(self, link: UdpLink, cmd: int, p) -> int:
         ap = self.ap
+        p = [0.0 if isinstance(x, float) and math.isnan(x) and i < 4 else x
+             for i, x in enumerate(p)]               # MAVSDK sends NaN for unused params
         ok, bad, unsup = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            return ok if ap.arm(p[0] > 0.5, force=int(p[1]) == 21196) else bad
+            return ok if ap.arm(p[0] > 0.5, force=p[1] == 21196) else bad
         if cmd == M.MAV_CMD_NAV_TAKEOFF:
             return ok if ap.takeoff(p[6]) else bad
         if cmd == M.MAV_CMD_NAV_LAND:

@@ -108,6 +108,9 @@ def register(sub: Any) -> None:
                         "output map)")
     from sitl_bridge.maneuvers import MANEUVERS
 
+    p.add_argument("--mixer", action="append", default=[], metavar="FILE",
+                   help="legacy PX4: the mixer file the airframe's MIXER names "
+                        "(NAME.main.mix; default: next to the airframe); repeatable")
     p.add_argument("--maneuver", default="flight-test", choices=list(MANEUVERS),
                    help="manoeuvre to fly (default flight-test)")
     p.add_argument("--out", default="sitl-out", metavar="DIR",
@@ -247,7 +250,13 @@ def _run_here(args, build, airframe, maneuver) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="tiltquad-sitl-"))
-    px4run.prepare_workdir(build, airframe, work)
+    try:
+        px4run.prepare_workdir(build, airframe, work, tuple(Path(m) for m in args.mixer))
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(work, ignore_errors=True)
+        raise
     _say(f"PX4 working folder {work}")
     ready = work / "bridge.ready"
     summary = work / "bridge.json"
