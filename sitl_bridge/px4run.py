@@ -79,11 +79,11 @@ class Airframe:
 
 
 def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,
-                    mixers: tuple[Path, ...] = ()) -> Path:
+                    mixer_files: tuple[Path, ...] = ()) -> Path:
     """Lay out ``workdir/etc`` (links into the build, plus our airframe/mixer); returns it.
 
-    A legacy airframe's ``MIXER`` file (``<MIXER>.main.mix``) is taken from ``mixers`` or from
-    the airframe's folder and put in ``etc/mixers/`` where v1.13's rc.interface loads it.
+    A legacy airframe's ``MIXER`` file (``<MIXER>.main.mix``) is taken from ``mixer_files`` or
+    from the airframe's folder and put in ``etc/mixers/`` where v1.13's rc.interface loads it.
     """
     etc = workdir / "etc"
     etc.mkdir(parents=True)
@@ -114,7 +114,7 @@ def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,
         shutil.copyfile(airframe.path, target)
         # PX4's CMake lists airframes for the build; the runtime script looks the file up
         if airframe.mixer:
-            given = {Path(m).name: Path(m) for m in mixers}
+            given = {Path(m).name: Path(m) for m in mixer_files}
             for suffix in (".main.mix", ".aux.mix"):
                 name = airframe.mixer + suffix
                 mix = given.get(name, airframe.path.with_name(name))

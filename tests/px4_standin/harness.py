@@ -121,3 +121,19 @@ def start_standin(port: int, workdir: Path, **extra: str) -> subprocess.Popen:
     return subprocess.Popen([str(STANDIN_BIN), "-d", "-w", str(workdir)],
                             env=standin_env(port, **extra), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
+
+
+def fake_build(root: Path) -> Path:
+    """A SITL build folder layout whose bin/px4 is the stand-in."""
+    (root / "bin").mkdir(parents=True)
+    (root / "bin" / "px4").symlink_to(STANDIN_BIN)
+    (root / "etc" / "init.d-posix" / "airframes").mkdir(parents=True)
+    (root / "etc" / "init.d-posix" / "rcS").write_text("# stand-in startup script\n")
+    return root
+
+
+def sitl_run(tmp_path: Path, *args: str, timeout: float = 120.0):
+    env = dict(os.environ, PYTHONPATH=str(REPO), PX4_STANDIN_PYTHON=sys.executable)
+    return subprocess.run([sys.executable, "-m", "tiltquad_px4", "sitl", "run", *args],
+                          cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=timeout)

@@ -1,0 +1,46 @@
+"""Command-line behaviour of ``sitl bridge`` / ``sitl run``: user mistakes give a clear
+message and exit status 2, never a traceback."""
+
+from __future__ import annotations
+
+import socket
+
+from tests.px4_standin.harness import fake_build, sitl_run
+from tiltquad_px4.cli import main
+
+
+def test_sitl_run_user_errors(tmp_path):
+    r = sitl_run(tmp_path, "--px4", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "--px4" in r.stderr and "Traceback" not in r.stderr
+    build = fake_build(tmp_path / "build")
+    bad = tmp_path / "aliv3.txt"
+    bad.write_text("param set-default PWM_MAIN_FUNC1 101\n")
+    r = sitl_run(tmp_path, "--px4", str(build), "--airframe", str(bad))
+    assert r.returncode == 2 and "NNNNN_model" in r.stderr
+    r = sitl_run(tmp_path, "--px4", str(build), "--maneuver", "loop")
+    assert r.returncode == 2 and "invalid choice" in r.stderr
+
+
+
+def test_bridge_port_in_use_exits_2(tmp_path, capsys):
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", 0))
+    holder.listen(1)
+    try:
+        port = holder.getsockname()[1]
+        code = main(["sitl", "bridge", "--port", str(port), "--no-record"])
+    finally:
+        holder.close()
+    assert code == 2
+    assert f"127.0.0.1:{port}: TCP port already in use" in capsys.readouterr().err
+
+
+def test_bridge_bad_options_exit_2(tmp_path, capsys):
+    assert main(["sitl", "bridge", "--home", "95,0", "--no-record"]) == 2
+    assert "latitude 95" in capsys.readouterr().err
+    assert main(["sitl", "bridge", "--rate", "300", "--no-record"]) == 2
+    assert "whole number of plant steps" in capsys.readouterr().err
+    assert main(["sitl", "bridge", "--channel-map", "0,1", "--no-record"]) == 2
+    assert "needs 8 channels" in capsys.readouterr().err
+    assert main(["sitl", "bridge", "--airframe", str(tmp_path / "none"), "--no-record"]) == 2
+    assert "cannot read airframe" in capsys.readouterr().err

@@ -1,0 +1,75 @@
+"""``tiltquad-px4 sitl run`` end to end over real TCP/UDP on loopback, with the PX4 TEST
+STAND-IN as ``bin/px4`` of a SITL build folder: the generated modern airframe, take-off to
+2 m, hover 10 s within 0.2 m, the thesis' yaw manoeuvre (offboard attitude), land; PX4's
+ULog and our MCAP are left in --out."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pyulog import ULog
+
+from tests.px4_standin.harness import REPO, fake_build, sitl_run
+from tiltquad_px4.recording import read_recording
+
+MODERN = REPO / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3"
+
+
+def check_flight(out: Path, maneuver: str) -> dict:
+    run = json.loads((out / "run.json").read_text())
+    f = run["flight"]
+    assert f["landed"] and f["maneuver"] == maneuver
+    ph = f["phases"]
+    truth = read_recording(out / "bridge.mcap")["/truth/state"]
+    t, height = truth["t"], -truth["z"]
+    hover = (t > ph["takeoff_done"] + 1.0) & (t < ph["hover_done"])
+    assert ph["hover_done"] - ph["takeoff_done"] >= 10.0
+    assert np.abs(height[hover] - 2.0).max() <= 0.2            # hover 10 s within 0.2 m
+    assert f["hover_altitude_error_max_m"] <= 0.2
+    assert height.max() < 2.5 and truth["z"][-1] == 0.0        # landed, on the ground
+    controls = read_recording(out / "bridge.mcap")["/px4/actuator_controls"]
+    assert controls["mode"][-1] == 1 and 129 in set(controls["mode"])   # armed, then disarmed
+    assert len(run["ulog"]) == 1
+    ulog = ULog(run["ulog"][0])
+    arming = ulog.get_dataset("vehicle_status").data["arming_state"]
+    assert 2 in arming and arming[-1] == 1
+    return run
+
+
+def test_sitl_run_modern_airframe_yaw_manoeuvre(tmp_path):
+    build = fake_build(tmp_path / "build")
+    out = tmp_path / "out"
+    r = sitl_run(tmp_path, "--px4", str(build), "--airframe", str(MODERN), "--maneuver", "yaw",
+                 "--out", str(out), "--client", "pymavlink")
+    assert r.returncode == 0, r.stderr[-3000:]
+    run = check_flight(out, "yaw")
+    if "private network namespace" in r.stderr:
+        assert run["network_namespace"] is True
+    else:
+        assert "cannot create a private network namespace" in r.stderr
+    # the yaw manoeuvre: +90 deg, back, then the full turn in 90 deg steps (thesis 5.3)
+    yaw = run["flight"]["yaw_tracking"]
+    base = yaw[1]["yaw_ref_deg"]                        # the "back to 0 deg" step
+    assert [round(y["yaw_ref_deg"] - base) % 360 for y in yaw] == [90, 0, 90, 180, 270, 0]
+    assert max(y["yaw_error_end_deg"] for y in yaw) < 5.0
+    truth = read_recording(out / "bridge.mcap")["/truth/state"]
+    turned = np.unwrap(truth["yaw"])
+    assert math.degrees(turned.max() - turned.min()) > 350.0     # a full turn happened
+    assert "/bridge/lockstep" in read_recording(out / "bridge.mcap")
+    console = (out / "px4-console.log").read_text()
+    assert "14100_aliv3" in console                     # PX4 found our airframe by its number
+
+
+@pytest.mark.skipif(subprocess.run(["true"]).returncode != 0, reason="no shell")
+def test_px4_command_line_shape(tmp_path):
+    from sitl_bridge.px4run import Px4Build, px4_command
+
+    build = Px4Build.locate(fake_build(tmp_path / "b"))
+    cmd = px4_command(build, tmp_path / "w", 3)
+    assert cmd[1:] == ["-d", "-i", "3", "-w", str(tmp_path / "w"), "-s",
+                       "etc/init.d-posix/rcS", str(tmp_path / "w" / "etc")]
