@@ -102,6 +102,12 @@ class SensorFeed:
         self.eph_m = max(noise_h, 0.3)
         self.epv_m = max(float(np.asarray(s.gps.position_noise, float)[2]), 0.4)
         self.sea_level_pressure = float(s.barometer.sea_level_pressure)
+        # flat earth about home, as tiltquad_px4.sensors.ned_to_geodetic (precomputed)
+        self._lat0, self._lon0, self._alt0 = home.as_tuple()
+        self._deg_per_m_n = float(ned_to_geodetic((1.0, 0.0, 0.0), home.as_tuple())[0]
+                                  - self._lat0)
+        self._deg_per_m_e = float(ned_to_geodetic((0.0, 1.0, 0.0), home.as_tuple())[1]
+                                  - self._lon0)
 
     def set_state_interval(self, interval_us: float, now_us: int) -> None:
         """PX4's SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (<= 0: off)."""
@@ -143,7 +149,10 @@ class SensorFeed:
                                 g.longitude_deg, g.altitude_m,
                                 self.eph_m, self.epv_m, g.velocity_ned)
         if self.state_schedule.due(s.time_us):
-            lat, lon, alt = ned_to_geodetic(plant.position, self.home.as_tuple())
+            n, e, d = plant.position
+            lat = self._lat0 + n * self._deg_per_m_n
+            lon = self._lon0 + e * self._deg_per_m_e
+            alt = self._alt0 - d
             accel_body = plant.rotation.T @ plant.acceleration
             out += link.hil_state_quaternion(s.time_us, plant.quaternion, plant.rates, lat, lon,
                                              alt, plant.velocity, accel_body)

@@ -192,6 +192,11 @@ class ActuatorCommands:
         self._is_motor = np.arange(len(self._lo)) < nm
         self._chan = np.array(self.output_map.channels, dtype=int)
         self.disarmed_pwm = self._mid.copy()          # motors at pwm_min, servos at trim
+        # pwm = mid + u * (up if u >= 0 else down): motors mid = min, up = max - min (u 0..1);
+        # servos mid = trim, up = max - trim, down = trim - min (u -1..1)
+        self._ulo = np.where(self._is_motor, 0.0, -1.0)
+        self._up = self._hi - self._mid
+        self._down = np.where(self._is_motor, 0.0, self._mid - self._lo)
         self.pwm = self.disarmed_pwm.copy()
         self.armed = False
 
@@ -206,31 +211,33 @@ class ActuatorCommands:
         if not self.armed:
             self.pwm = self.disarmed_pwm.copy()
             return self.pwm
-        u = np.asarray(controls, dtype=float)[self._chan]
-        lo = np.where(self._is_motor, 0.0, -1.0)
-        finite = np.isfinite(u)
-        n_nan = int((~finite).sum())
-        n_oor = int(((u < lo - 1e-6) | (u > 1.0 + 1e-6))[finite].sum())
-        if n_nan or n_oor:
-            c.nan_values += n_nan
-            c.out_of_range_values += n_oor
-            if not c.first_problem:
-                bad = [i for i in range(len(u)) if not math.isfinite(u[i])
-                       or u[i] < lo[i] - 1e-6 or u[i] > 1 + 1e-6]
-                names = list(getattr(self.vehicle, "actuator_names", []))
-                i = bad[0]
-                name = names[i] if i < len(names) else f"actuator {i + 1}"
-                c.first_problem = (f"controls[{self._chan[i]}] ({name}) = {float(u[i]):g} "
-                                   f"outside {lo[i]:g}..1")
-            if self.bad_controls == "reject":
-                c.rejected_messages += 1
+        u = np.array(controls, dtype=float)[self._chan]
+        if not (np.isfinite(u).all() and (u >= self._ulo - 1e-6).all() and (u <= 1 + 1e-6).all()):
+            if self._bad(u):                     # rejected: the previous command holds
                 return self.pwm
-        u = np.where(finite, np.clip(u, lo, 1.0), np.where(self._is_motor, 0.0, 0.0))
-        motor_pwm = self._lo + u * (self._hi - self._lo)
-        servo_pwm = np.where(u >= 0.0, self._mid + u * (self._hi - self._mid),
-                             self._mid + u * (self._mid - self._lo))
-        self.pwm = np.where(self._is_motor, motor_pwm, servo_pwm)
+            u = np.where(np.isfinite(u), u, 0.0)
+        u = np.clip(u, self._ulo, 1.0)
+        self.pwm = self._mid + u * np.where(u >= 0.0, self._up, self._down)
         return self.pwm
+
+    def _bad(self, u: np.ndarray) -> bool:
+        """Count NaN / out-of-range values; True when the message is rejected."""
+        c = self.counters
+        lo = self._ulo
+        finite = np.isfinite(u)
+        c.nan_values += int((~finite).sum())
+        c.out_of_range_values += int(((u < lo - 1e-6) | (u > 1.0 + 1e-6))[finite].sum())
+        if not c.first_problem:
+            i = next(i for i in range(len(u)) if not math.isfinite(u[i])
+                     or u[i] < lo[i] - 1e-6 or u[i] > 1 + 1e-6)
+            names = list(getattr(self.vehicle, "actuator_names", []))
+            name = names[i] if i < len(names) else f"actuator {i + 1}"
+            c.first_problem = (f"controls[{self._chan[i]}] ({name}) = {float(u[i]):g} "
+                               f"outside {lo[i]:g}..1")
+        if self.bad_controls == "reject":
+            c.rejected_messages += 1
+            return True
+        return False
 
     def controls_for(self, pwm) -> np.ndarray:
         """Inverse map: the controls[] that produce ``pwm`` (for tests and the stand-in)."""

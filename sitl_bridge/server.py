@@ -13,6 +13,7 @@ from __future__ import annotations
 import errno
 import select
 import socket
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,6 +35,8 @@ from sitl_bridge.lockstep import LockstepPolicy, LockstepStall
 from sitl_bridge.outputs import ActuatorCommands, OutputMap
 from tiltquad_px4.errors import UserError
 
+#: longest single blocking read in the lockstep wait (the stall timeout is checked between)
+_RECV_TIMEOUT_S = 0.1
 #: MAV_RESULT
 RESULT_ACCEPTED = 0
 RESULT_UNSUPPORTED = 3
@@ -209,7 +212,11 @@ class _Session:
         self.t_us = 0
         self.summary = SessionSummary(recording=record_path)
         self.rec = None
-        self._rx = bytearray()
+        # a blocking socket whose recv gives up after _RECV_TIMEOUT_S (SO_RCVTIMEO): the
+        # lockstep wait is then one system call per PX4 message
+        conn.setblocking(True)
+        conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                        struct.pack("ll", 0, int(_RECV_TIMEOUT_S * 1e6)))
         self._problem_reported = False
 
     # -- receiving ----------------------------------------------------------------------------
@@ -230,6 +237,19 @@ class _Session:
         for m in self.link.feed(data):
             self._handle(m)
         return True
+
+    def _wait_data(self) -> None:
+        """Blocking read (at most ``_RECV_TIMEOUT_S``) in one system call, then handle it."""
+        try:
+            data = self.conn.recv(65536)
+        except (BlockingIOError, TimeoutError):
+            return
+        except (ConnectionResetError, OSError) as exc:
+            raise PeerClosed(str(exc)) from exc
+        if not data:
+            raise PeerClosed("connection closed")
+        for m in self.link.feed(data):
+            self._handle(m)
 
     def _handle(self, m) -> None:
         mid = m.get_msgId()
@@ -361,7 +381,8 @@ class _Session:
             record = rec is not None and self.step % every == 0
             if record:
                 self._record(sample, nm)
-            self._poll(0.0)
+            if not (lockstep and policy.started):   # in lockstep the wait below reads it
+                self._poll(0.0)
             waited = 0.0
             if lockstep and not policy.started and free_run_max_us and \
                     self.t_us >= free_run_max_us:
@@ -391,7 +412,7 @@ class _Session:
                         self.bridge.progress(f"{stall}; free-running until PX4 answers")
                         policy.restart()
                         break
-                    self._poll(left)
+                    self._wait_data()
                 waited = time.monotonic() - w0
             # pacing: the real-time factor cap (lockstep before PX4 answers: free_run_speed)
             pace = speed if (policy.started or not lockstep) else cfg.free_run_speed

@@ -35,10 +35,10 @@ def test_late_first_reply_and_one_reply_per_4ms_step(aliv3, tmp_path):
 
 
 def test_1khz_sensor_step_gets_every_4th_reply_without_stall(aliv3, tmp_path):
-    s, _, _ = _run(aliv3, tmp_path, "b", mission=None, duration_s=1.6, sensor_rate_hz=1000.0)
+    s, _, _ = _run(aliv3, tmp_path, "b", mission=None, duration_s=2.4, sensor_rate_hz=1000.0)
     assert s.end_reason == "duration reached" and s.stalls == 0
-    assert s.steps == 1600
-    assert s.replies == pytest.approx((1600 - 1000) / 4, abs=2)   # 250 Hz cap
+    assert s.steps == 2400
+    assert s.replies == pytest.approx((2400 - 1000) / 4, abs=2)   # 250 Hz cap
 
 
 def test_constant_sensors_are_stale_and_the_vehicle_never_arms(aliv3, tmp_path):

@@ -12,7 +12,8 @@ SIGINT/SIGTERM stop it cleanly.
 Stand-in only (not PX4): PX4_STANDIN_VEHICLE (vehicle for its controller, default aliv3),
 PX4_STANDIN_SIM_PORT (simulator port instead of 4560+i), PX4_STANDIN_UDP_OFFSET (added to
 every MAVLink UDP port), PX4_STANDIN_MISSION (hover | yaw: fly a built-in mission on
-simulated time, for deterministic tests), PX4_STANDIN_LEGACY=1 (v1.13 output conventions).
+simulated time, for deterministic tests), PX4_STANDIN_LEGACY=1 (v1.13 output conventions),
+PX4_STANDIN_LEAN=1 (protocol only, no autopilot: the benchmark's lean peer).
 """
 
 from __future__ import annotations
@@ -143,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     log_path = Path("log") / stamp.strftime("%Y-%m-%d") / (stamp.strftime("%H_%M_%S") + ".ulg")
     ulog = ULogWriter(log_path, params=ap.params.values)
     _info(f"Opened full log file: {log_path}")
+    lean = env.get("PX4_STANDIN_LEAN") == "1"     # protocol only (benchmarks)
     n_sensor = n_replies = 0
     last_log_t = -1.0
     next_hb_t = 600.0
@@ -168,7 +170,10 @@ def main(argv: list[str] | None = None) -> int:
                         if getattr(m, "id", 0) != 0:
                             continue
                         n_sensor += 1
-                        ap.on_hil_sensor(m)
+                        if lean:
+                            ap.t = m.time_usec / 1e6
+                        else:
+                            ap.on_hil_sensor(m)
                         t = ap.t
                         if gate.should_reply(m.time_usec):
                             sim.send(sim.actuator_controls(m.time_usec, ap.controls(), ap.armed))

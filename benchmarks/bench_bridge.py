@@ -1,0 +1,127 @@
+"""Bridge throughput: lockstep steps/s over TCP on 127.0.0.1 and the bridge's own cost per step.
+
+Run:  python benchmarks/bench_bridge.py [--sim-seconds 20]
+Targets (issue 5): bridge cost <= 100 us per lockstep step (MAVLink encoding/decoding, socket,
+lockstep bookkeeping) and bridge + plant >= 2,500 steps/s (10x real time at 250 Hz), so that
+PX4, not the bridge, sets the pace.
+
+Each configuration runs ``--repeat`` times and the best figures are reported (the machine is
+shared; CPU time per step of the same code varies by a factor of two with load).
+Measured in the same run:
+1. the plant alone (4 x 1 ms RK4 steps per 4 ms sensor period) and plant + sensor models;
+2. the bridge (in this process) against the reference peer (the PX4 TEST STAND-IN, its own
+   process) over TCP, lean (protocol only: what the bridge can do) and full (estimator,
+   controllers, mixer: what a Python autopilot lets it do), with and without recording.
+The bridge's CPU time per step comes from this process's CPU time (the bridge thread is the
+only busy one); its own cost = CPU per step - plant - sensor models (- recording).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from sitl_bridge import BridgeConfig  # noqa: E402
+from sitl_bridge.config import Home  # noqa: E402
+from sitl_bridge.feed import SensorFeed  # noqa: E402
+from tests.px4_standin.harness import BridgeThread, start_standin  # noqa: E402
+from tiltquad_px4.dynamics import Plant  # noqa: E402
+from tiltquad_px4.linear import hover_trim  # noqa: E402
+from tiltquad_px4.vehicle import load_vehicle  # noqa: E402
+
+
+def plant_alone(v, n: int) -> tuple[float, float]:
+    """us per sensor period: plant only, plant + sensor models."""
+    pwm = np.round(hover_trim(v).pwm)
+    p = Plant(v, 0.001)
+    p.step(pwm, 4)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        p.step(pwm, 4)
+    plant_us = (time.perf_counter() - t0) / n * 1e6
+    feed = SensorFeed(v, Home(), np.random.default_rng(0))
+    t0 = time.perf_counter()
+    for k in range(n):
+        p.step(pwm, 4)
+        feed.sample(p, 4000 * (k + 1))
+    both_us = (time.perf_counter() - t0) / n * 1e6
+    return plant_us, both_us
+
+
+def through_bridge(v, sim_s: float, lean: bool, record: bool, workdir: Path) -> dict:
+    rec = str(workdir / f"bench-{lean}-{record}.mcap") if record else None
+    cfg = BridgeConfig(port=0, speed=0.0, free_run_speed=0.0, duration_s=sim_s + 1.0,
+                       stall_timeout_s=20.0, record_path=rec)
+    bt = BridgeThread(v, cfg)
+    extra = {"PX4_STANDIN_LEAN": "1"} if lean else {}
+    proc = start_standin(bt.port, workdir / f"wd-{lean}-{record}", **extra)
+    # measure from the first reply (lockstep engaged) to the end
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        p = bt.bridge.plant
+        if p is not None and p.time >= 1.05:
+            break
+        time.sleep(0.001)
+    t_sim0 = bt.bridge.plant.time
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    bt.join(600.0)
+    cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+    proc.communicate(timeout=30)
+    s = bt.sessions[0]
+    steps = (s.sim_time_s - t_sim0) / 0.004
+    return {"steps_per_s": steps / wall, "bridge_cpu_us": cpu / steps * 1e6,
+            "replies": s.replies, "stalls": s.stalls}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sim-seconds", type=float, default=10.0,
+                    help="simulated seconds per bridge run (default 10)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs per configuration; the best is reported (the machine is "
+                         "shared: CPU time per step varies with load)")
+    args = ap.parse_args()
+    v = load_vehicle("aliv3")
+    import fastcrc  # noqa: F401  pymavlink uses it for the CRC when installed
+    from pymavlink.dialects.v20 import common
+
+    print(f"pymavlink CRC: {'fastcrc' if common.mcrf4xx is not None else 'pure Python'}")
+    runs = [plant_alone(v, 5000) for _ in range(args.repeat)]
+    plant_us = min(r[0] for r in runs)
+    both_us = min(r[1] for r in runs)
+    print(f"plant alone:             {plant_us:7.1f} us per 4 ms period "
+          f"({1e6 / plant_us:8.0f} steps/s)")
+    print(f"plant + sensor models:   {both_us:7.1f} us per period "
+          f"({1e6 / both_us:8.0f} steps/s)")
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for lean, record in ((True, False), (True, True), (False, True)):
+            rs = [through_bridge(v, args.sim_seconds, lean, record, Path(tmp))
+                  for _ in range(args.repeat)]
+            r = min(rs, key=lambda x: x["bridge_cpu_us"])
+            r["steps_per_s"] = max(x["steps_per_s"] for x in rs)
+            own = r["bridge_cpu_us"] - both_us
+            name = f"{'lean' if lean else 'full'} peer, recording {'on ' if record else 'off'}"
+            print(f"{name}: {r['steps_per_s']:7.0f} lockstep steps/s; bridge process "
+                  f"{r['bridge_cpu_us']:6.1f} us CPU/step -> bridge + plant capacity "
+                  f"{1e6 / r['bridge_cpu_us']:6.0f} steps/s; bridge's own cost "
+                  f"{own:6.1f} us/step (stalls {r['stalls']})")
+            if lean and not record:
+                ok &= own <= 100.0 and 1e6 / r["bridge_cpu_us"] >= 2500.0
+    print(f"targets (lean, no recording): own cost <= 100 us, bridge + plant >= 2500 steps/s: "
+          f"{'met' if ok else 'NOT met'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("MAVLINK20", "1")
+    sys.exit(main())
