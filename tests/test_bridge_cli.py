@@ -44,3 +44,35 @@ def test_bridge_bad_options_exit_2(tmp_path, capsys):
     assert "needs 8 channels" in capsys.readouterr().err
     assert main(["sitl", "bridge", "--airframe", str(tmp_path / "none"), "--no-record"]) == 2
     assert "cannot read airframe" in capsys.readouterr().err
+
+
+def test_ctrl_c_closes_the_recording(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.px4_standin.harness import REPO, FakePx4
+    from tiltquad_px4.recording import read_recording
+
+    ready = tmp_path / "ready"
+    rec = tmp_path / "r.mcap"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "tiltquad_px4", "sitl", "bridge", "--port",
+                             "0", "--record", str(rec), "--ready-file", str(ready),
+                             "--speed", "0"], env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 30
+    while not ready.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    port = int(ready.read_text().strip().rsplit(":", 1)[1])
+    px4 = FakePx4(port)
+    for _ in range(200):
+        assert px4.recv_type("HIL_SENSOR", 5.0) is not None
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=20)
+    px4.close()
+    assert proc.returncode == 130 and "interrupted" in err
+    assert "Traceback" not in err
+    r = read_recording(rec)
+    assert len(r["/truth/state"]["t"]) >= 190          # all but the step being written

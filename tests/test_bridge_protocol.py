@@ -225,3 +225,27 @@ def test_channel_map_applies(aliv3):
     bt.join()
     pwm = np.array(bt.sessions[0].final_pwm)
     assert pwm[0] == 1500.0 and pwm[7] == 1000.0 and pwm[1] == 1000.0 and pwm[4] == 1500.0
+
+
+def test_free_running_real_time_mode(aliv3):
+    import time as _time
+
+    bt = BridgeThread(aliv3, _cfg(lockstep=False, speed=4.0, duration_s=1.0))
+    px4 = FakePx4(bt.port)
+    t0 = _time.monotonic()
+    full = [1.0] * 4 + [0.0] * 12
+    n = 0
+    while True:
+        m = px4.recv_type("HIL_SENSOR", 2.0)
+        if m is None:
+            break
+        n += 1
+        if n % 10 == 0 and not px4.raw(px4.controls(m.time_usec, full, armed=True)):
+            break
+    wall = _time.monotonic() - t0
+    px4.close()
+    bt.join()
+    s = bt.sessions[0]
+    assert s.end_reason == "duration reached" and s.stalls == 0
+    assert wall >= 0.2                         # paced: 1 s simulated at 4x real time
+    assert s.replies > 0 and s.final_position[2] < 0.0    # controls applied as they came
