@@ -197,6 +197,11 @@ class ActuatorCommands:
         self._ulo = np.where(self._is_motor, 0.0, -1.0)
         self._up = self._hi - self._mid
         self._down = np.where(self._is_motor, 0.0, self._mid - self._lo)
+        self._chan_list = [int(c) for c in self._chan]
+        self._ulo_list = [float(x) for x in self._ulo]
+        self._mid_list = [float(x) for x in self._mid]
+        self._up_list = [float(x) for x in self._up]
+        self._down_list = [float(x) for x in self._down]
         self.pwm = self.disarmed_pwm.copy()
         self.armed = False
 
@@ -211,13 +216,17 @@ class ActuatorCommands:
         if not self.armed:
             self.pwm = self.disarmed_pwm.copy()
             return self.pwm
-        u = np.array(controls, dtype=float)[self._chan]
-        if not (np.isfinite(u).all() and (u >= self._ulo - 1e-6).all() and (u <= 1 + 1e-6).all()):
-            if self._bad(u):                     # rejected: the previous command holds
+        u = [float(controls[ch]) for ch in self._chan_list]
+        lo = self._ulo_list
+        # NaN fails both comparisons, inf fails one: one pass finds every bad value
+        if not all(lo[i] - 1e-6 <= x <= 1.000001 for i, x in enumerate(u)):
+            ua = np.array(u)
+            if self._bad(ua):                    # rejected: the previous command holds
                 return self.pwm
-            u = np.where(np.isfinite(u), u, 0.0)
-        u = np.clip(u, self._ulo, 1.0)
-        self.pwm = self._mid + u * np.where(u >= 0.0, self._up, self._down)
+            u = [x if math.isfinite(x) else 0.0 for x in u]
+        mid, up, down = self._mid_list, self._up_list, self._down_list
+        self.pwm = np.array([mid[i] + (min(x, 1.0) * up[i] if x >= 0.0
+                                       else max(x, lo[i]) * down[i]) for i, x in enumerate(u)])
         return self.pwm
 
     def _bad(self, u: np.ndarray) -> bool:
