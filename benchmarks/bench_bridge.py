@@ -57,6 +57,36 @@ def plant_alone(v, n: int) -> tuple[float, float]:
     return plant_us, both_us
 
 
+def message_costs(v, n: int = 3000) -> dict[str, float]:
+    """us per call: pack HIL_SENSOR, pack HIL_STATE_QUATERNION, parse an actuator message,
+    map controls to PWM."""
+    from sitl_bridge.link import MavlinkLink, mavlink2
+    from sitl_bridge.outputs import ActuatorCommands, OutputMap
+
+    link = MavlinkLink(peer_system_id=1)
+    px4 = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    msg = px4.hil_actuator_controls_encode(4000, [0.5] * 16, 129, 1).pack(px4)
+    acts = ActuatorCommands(v, OutputMap.identity(v.n_motors, v.n_servos))
+    p = Plant(v, 0.001)
+    acc, gyro, mag = np.array([0.0, 0.0, -9.81]), np.zeros(3), np.array([0.2, 0.0, 0.3])
+    jobs = {
+        "pack HIL_SENSOR": lambda: link.hil_sensor(4000, acc, gyro, mag, 1000.0, 100.0, 15.0,
+                                                   7 | 56 | 448 | 6656),
+        "pack HIL_STATE_QUATERNION": lambda: link.hil_state_quaternion(
+            4000, p.quaternion, p.rates, 38.7, -9.1, 100.0, p.velocity, acc),
+        "parse HIL_ACTUATOR_CONTROLS": lambda: link.feed(msg),
+        "controls -> PWM": lambda: acts.apply([0.5] * 16, 129),
+    }
+    out = {}
+    for name, fn in jobs.items():
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        out[name] = (time.perf_counter() - t0) / n * 1e6
+    return out
+
+
 def through_bridge(v, sim_s: float, lean: bool, record: bool, workdir: Path) -> dict:
     rec = str(workdir / f"bench-{lean}-{record}.mcap") if record else None
     cfg = BridgeConfig(port=0, speed=0.0, free_run_speed=0.0, duration_s=sim_s + 1.0,
@@ -72,13 +102,16 @@ def through_bridge(v, sim_s: float, lean: bool, record: bool, workdir: Path) -> 
             break
         time.sleep(0.001)
     t_sim0 = bt.bridge.plant.time
-    cpu0, wall0 = time.process_time(), time.perf_counter()
+    t0, wall0 = os.times(), time.perf_counter()
     bt.join(600.0)
-    cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+    t1, wall = os.times(), time.perf_counter() - wall0
+    user, system = t1.user - t0.user, t1.system - t0.system
+    cpu = user + system
     proc.communicate(timeout=30)
     s = bt.sessions[0]
     steps = (s.sim_time_s - t_sim0) / 0.004
     return {"steps_per_s": steps / wall, "bridge_cpu_us": cpu / steps * 1e6,
+            "kernel_us": system / steps * 1e6,
             "replies": s.replies, "stalls": s.stalls}
 
 
@@ -102,6 +135,8 @@ def main() -> int:
           f"({1e6 / plant_us:8.0f} steps/s)")
     print(f"plant + sensor models:   {both_us:7.1f} us per period "
           f"({1e6 / both_us:8.0f} steps/s)")
+    for name, us in message_costs(v).items():
+        print(f"  {name:28s} {us:6.1f} us")
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         for lean, record in ((True, False), (True, True), (False, True)):
@@ -114,7 +149,8 @@ def main() -> int:
             print(f"{name}: {r['steps_per_s']:7.0f} lockstep steps/s; bridge process "
                   f"{r['bridge_cpu_us']:6.1f} us CPU/step -> bridge + plant capacity "
                   f"{1e6 / r['bridge_cpu_us']:6.0f} steps/s; bridge's own cost "
-                  f"{own:6.1f} us/step (stalls {r['stalls']})")
+                  f"{own:6.1f} us/step, of it {r['kernel_us']:5.1f} us in the kernel (TCP) "
+                  f"(stalls {r['stalls']})")
             if lean and not record:
                 ok &= own <= 100.0 and 1e6 / r["bridge_cpu_us"] >= 2500.0
     print(f"targets (lean, no recording): own cost <= 100 us, bridge + plant >= 2500 steps/s: "

@@ -12,6 +12,7 @@ project); the pure-Python fallback is several times slower.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict, dataclass
 
@@ -133,8 +134,6 @@ class MavlinkLink:
                 alt_m: float, eph_m: float, epv_m: float, vel_ned, satellites: int = 10,
                 gps_id: int = 0) -> bytes:
         """HIL_GPS (113): degE7, mm, eph/epv in cm (as PX4 reads them), cm/s NED (section 2.2)."""
-        import math
-
         vn, ve, vd = (float(v) for v in vel_ned)
         ground = math.hypot(vn, ve)
         cog = (math.degrees(math.atan2(ve, vn)) % 360.0) * 100.0 if ground > 0.1 else 65535
@@ -148,20 +147,22 @@ class MavlinkLink:
                              lon_deg: float, alt_m: float, vel_ned, accel_body) -> bytes:
         """HIL_STATE_QUATERNION (115): ground truth; accelerations in mG (section 2.3)."""
         vn, ve, vd = (float(v) for v in vel_ned)
-        g = 9.80665
+        k = 1000.0 / 9.80665
+        ax, ay, az = (float(a) * k for a in accel_body)
+        w = rates
         return self.mav.hil_state_quaternion_encode(
-            int(time_usec), [float(q) for q in quaternion],
-            float(rates[0]), float(rates[1]), float(rates[2]),
-            int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), int(round(alt_m * 1000.0)),
-            _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0),
-            _u16((vn * vn + ve * ve + vd * vd) ** 0.5 * 100.0), 0,
-            _i16(accel_body[0] / g * 1000.0), _i16(accel_body[1] / g * 1000.0),
-            _i16(accel_body[2] / g * 1000.0)).pack(self.mav)
+            int(time_usec), [float(q) for q in quaternion], float(w[0]), float(w[1]),
+            float(w[2]), int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
+            int(round(alt_m * 1000.0)), _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0),
+            _u16(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 0, _i16(ax), _i16(ay),
+            _i16(az)).pack(self.mav)
 
 
 def _u16(v: float) -> int:
-    return int(min(max(round(v), 0), 65534))
+    r = round(v)
+    return 0 if r < 0 else 65534 if r > 65534 else r
 
 
 def _i16(v: float) -> int:
-    return int(min(max(round(v), -32767), 32767))
+    r = round(v)
+    return -32767 if r < -32767 else 32767 if r > 32767 else r
