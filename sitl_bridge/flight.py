@@ -159,9 +159,11 @@ class PymavlinkClient:
                     return self._acks[cmd]
         raise FlightError(f"no COMMAND_ACK for command {cmd}")
 
-    def connect(self, timeout_s: float) -> None:
+    def connect(self, timeout_s: float, alive: Callable[[], bool] | None = None) -> None:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if alive is not None and not alive():
+                raise FlightError("PX4 exited before its API link came up")
             m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
             if m is not None and m.get_srcSystem() == self.system_id and m.autopilot == 12:
                 self._update(m)
@@ -225,8 +227,12 @@ def _wrap(a: float) -> float:
 
 
 def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = None,
-        wall_timeout_s: float = 600.0) -> FlightReport:
-    """Fly ``maneuver`` with ``client``; returns the report (raises FlightError on failure)."""
+        wall_timeout_s: float = 600.0, alive: Callable[[], bool] | None = None
+        ) -> FlightReport:
+    """Fly ``maneuver`` with ``client``; returns the report (raises FlightError on failure).
+
+    ``alive`` (optional) is polled while waiting: False (PX4 or the bridge died) fails fast.
+    """
     say = progress or (lambda m: None)
     rep = FlightReport(maneuver.name, client.name)
     s = client.state
@@ -240,6 +246,8 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
                                   f"(last messages: {'; '.join(s.messages[-3:]) or 'none'})")
             if time.monotonic() > wall_end:
                 raise FlightError(f"{what}: wall-clock limit of {wall_timeout_s:g} s reached")
+            if alive is not None and not alive():
+                raise FlightError(f"{what}: PX4 or the bridge exited")
             client.pump(0.02)
 
     say("waiting for a healthy estimate and a home position")

@@ -64,17 +64,30 @@ class MavsdkClient:
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
 
     # -- connection and telemetry ---------------------------------------------------------------
-    def connect(self, timeout_s: float) -> None:
+    def connect(self, timeout_s: float, alive=None) -> None:
         async def _connect():
             await self.drone.connect(system_address=self.address)
             async for s in self.drone.core.connection_state():
                 if s.is_connected:
                     return
 
-        try:
-            self._run(_connect(), timeout_s)
-        except Exception as exc:      # noqa: BLE001 - gRPC/asyncio errors vary
-            raise FlightError(f"MAVSDK could not connect to {self.address}: {exc!r}") from exc
+        fut = asyncio.run_coroutine_threadsafe(_connect(), self.loop)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                fut.result(0.5)
+                break
+            except (TimeoutError, asyncio.TimeoutError):
+                if alive is not None and not alive():
+                    fut.cancel()
+                    raise FlightError("PX4 exited before its API link came up") from None
+                if time.monotonic() > deadline:
+                    fut.cancel()
+                    raise FlightError(f"MAVSDK: no PX4 on {self.address} within "
+                                      f"{timeout_s:g} s") from None
+            except Exception as exc:  # noqa: BLE001 - gRPC/asyncio errors vary
+                raise FlightError(f"MAVSDK could not connect to {self.address}: "
+                                  f"{exc!r}") from exc
         for coro in (self._attitude(), self._position(), self._armed(), self._health(),
                      self._landed(), self._home(), self._status()):
             self._tasks.append(asyncio.run_coroutine_threadsafe(coro, self.loop))

@@ -76,3 +76,19 @@ def test_ctrl_c_closes_the_recording(tmp_path):
     assert "Traceback" not in err
     r = read_recording(rec)
     assert len(r["/truth/state"]["t"]) >= 190          # all but the step being written
+
+
+def test_px4_that_dies_fails_fast_and_cleanly(tmp_path):
+    import time
+
+    build = fake_build(tmp_path / "build")
+    (build / "bin" / "px4").unlink()
+    (build / "bin" / "px4").write_text("#!/bin/sh\necho 'broken build' >&2\nexit 3\n")
+    (build / "bin" / "px4").chmod(0o755)
+    t0 = time.monotonic()
+    r = sitl_run(tmp_path, "--px4", str(build), "--out", str(tmp_path / "out"),
+                 "--client", "pymavlink", "--no-netns", "--instance", "7")
+    assert r.returncode == 1 and time.monotonic() - t0 < 30
+    assert "PX4 exited" in r.stderr
+    assert "broken build" in (tmp_path / "out" / "px4-console.log").read_text()
+    assert (tmp_path / "out" / "run.json").exists()

@@ -294,9 +294,13 @@ def _run_here(args, build, airframe, maneuver) -> int:
                                stdin=subprocess.DEVNULL)
         client = _pick_client(args.client, args.instance)
         _say(f"flight client: {client.name}; manoeuvre {maneuver.name}: {maneuver.description}")
-        client.connect(timeout_s=60.0)
+
+        def alive() -> bool:
+            return px4.poll() is None and bridge.poll() is None
+
         try:
-            report = fly(client, maneuver, progress=_say,
+            client.connect(timeout_s=60.0, alive=alive)
+            report = fly(client, maneuver, progress=_say, alive=alive,
                          wall_timeout_s=max(10.0, args.timeout - (time.monotonic() - t0)))
             code = 0
         except FlightError as exc:
@@ -312,8 +316,8 @@ def _run_here(args, build, airframe, maneuver) -> int:
             px4run.stop_process(px4, "PX4", progress=_say)
             px4_log.close()
         if bridge is not None:
-            try:
-                bridge.wait(15.0)
+            try:             # after a good flight the bridge ends when PX4 disconnects
+                bridge.wait(15.0 if code == 0 else 2.0)
             except subprocess.TimeoutExpired:
                 px4run.stop_process(bridge, "bridge", progress=_say)
         ulogs = px4run.collect_ulogs(work, out)
