@@ -77,7 +77,7 @@ THESIS_BRYSON = LqrWeights(
 #: the pitch loop 5 dB of gain margin (4.3.2: 0.7 dB) and it limit-cycles at about 1.2 Hz.
 #: Lower rate weights and higher angle weights keep the bandwidth and give > 60 deg / 11 dB.
 TUNED = LqrWeights(
-    q_att=(200, 200, 450, 8000, 8000, 2000), q_alt=(200, 1000),
+    q_att=(200, 200, 1500, 8000, 8000, 8000), q_alt=(200, 1000),
     q_pos=(2500, 2500, 3500, 3500), r_att=0.1, r_alt=0.1, r_pos=0.1,
     source="retuned from eq. 4.5.1 for margins with actuator lag and 40 Hz sampling")
 

@@ -82,6 +82,11 @@ class ThesisAttitudeEkf:
         return self.x.copy()
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
@@ -122,8 +127,8 @@ def euler_to_quat(e: np.ndarray) -> np.ndarray:
 class ComplementaryGains:
     """Gains of :class:`QuaternionAttitudeFilter` [1/s] and the accelerometer gate [m/s^2]."""
 
-    k_mag: float = 0.6
-    k_acc: float = 0.3
+    k_mag: float = 0.5
+    k_acc: float = 1.5
     k_bias: float = 0.02
     acc_gate: float = 0.8
 
@@ -148,11 +153,19 @@ class QuaternionAttitudeFilter:
         self.q = euler_to_quat(np.zeros(3) if euler0 is None else np.asarray(euler0, float))
         self.bias = np.zeros(3)
 
-    def initialise(self, accel: np.ndarray, mag: np.ndarray) -> None:
-        """Attitude from one accelerometer and magnetometer reading (TRIAD)."""
-        down_b = -accel / np.linalg.norm(accel)           # NED down seen in body
+    def initialise(self, accel: np.ndarray, mag: np.ndarray,
+                   accel_ned: np.ndarray | None = None) -> None:
+        """Attitude from one accelerometer and magnetometer reading (TRIAD).
+
+        The accelerometer direction is matched with g - a (``accel_ned`` the NED acceleration
+        when known, e.g. a tilted vehicle released at rest accelerates sideways).
+        """
+        down_b = -accel / np.linalg.norm(accel)           # (g - a) direction seen in body
         m_b = mag / np.linalg.norm(mag)
-        down_n = np.array([0.0, 0.0, 1.0])
+        down_n = np.array([0.0, 0.0, self.g])
+        if accel_ned is not None:
+            down_n = down_n - np.asarray(accel_ned, dtype=float)
+        down_n = down_n / np.linalg.norm(down_n)
         e_b = np.cross(down_b, m_b)
         e_b /= np.linalg.norm(e_b)
         e_n = np.cross(down_n, self.field_dir)
@@ -178,14 +191,14 @@ class QuaternionAttitudeFilter:
         err = np.zeros(3)
         if mag is not None:
             m = mag / np.linalg.norm(mag)
-            err += gn.k_mag * np.cross(m, R.T @ self.field_dir)
+            err += gn.k_mag * _cross3(m, R.T @ self.field_dir)
         an = np.linalg.norm(accel)
         ref = np.array([0.0, 0.0, self.g])
         if accel_ned is not None:
             ref = ref - accel_ned
         rn = np.linalg.norm(ref)
         if abs(an - rn) < gn.acc_gate:
-            err += gn.k_acc * np.cross(-accel / an, R.T @ (ref / rn))
+            err += gn.k_acc * _cross3(-accel / an, R.T @ (ref / rn))
         self.bias -= gn.k_bias * err * dt
         w = gyro - self.bias + err
         ang = np.linalg.norm(w) * dt

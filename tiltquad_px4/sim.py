@@ -39,10 +39,13 @@ from tiltquad_px4.estimation import (
 )
 from tiltquad_px4.linear import linearize
 from tiltquad_px4.scenarios import Scenario
-from tiltquad_px4.sensors import SensorSuite
+from tiltquad_px4.sensors import SensorSuite, _cross
 
 CONTROLLERS = ("lqr", "cascade")
 ESTIMATORS = ("improved", "thesis", "truth")
+#: rotor counter-tilt that keeps the thrust vertical: from the estimated attitude, from the
+#: attitude reference, or none (the thesis: position LQR only)
+TILT_COMPENSATION = ("estimate", "reference", "off")
 
 #: Sink for recorded messages: (channel, time [s], message dict)
 Sink = Callable[[str, float, dict], None]
@@ -55,13 +58,14 @@ class SimConfig:
     plant_rate: float = 1000.0
     attitude_rate: float = 40.0
     altitude_rate: float = 20.0
-    record_rate: float = 200.0
+    record_rate: float = 100.0
     controller: str = "lqr"
     estimator: str = "improved"
     weights: LqrWeights = TUNED
     cascade: CascadeGains = field(default_factory=CascadeGains)
     home_altitude: float = 0.0
     dead_band_compensation: bool = True
+    tilt_compensation: str = "estimate"
 
     def check(self) -> None:
         """Raise UserError for rates that do not divide or unknown choices."""
@@ -76,6 +80,9 @@ class SimConfig:
             if r <= 0 or abs(self.plant_rate / r - round(self.plant_rate / r)) > 1e-9:
                 raise UserError(f"{name}: {r:g} Hz does not divide the plant rate "
                                 f"{self.plant_rate:g} Hz")
+        if self.tilt_compensation not in TILT_COMPENSATION:
+            raise UserError(f"tilt_compensation: {self.tilt_compensation!r} is not one of "
+                            f"{', '.join(TILT_COMPENSATION)}")
         ratio = self.attitude_rate / self.altitude_rate
         if abs(ratio - round(ratio)) > 1e-9:
             raise UserError(f"altitude_rate: {self.altitude_rate:g} Hz does not divide the "
@@ -250,6 +257,7 @@ class Simulation:
             dbc = DeadBandCompensator(np.array([sv.dead_band_us for sv in v.servos]),
                                       self.trim_pwm[v.n_motors:])
         u_ff = np.zeros_like(pwm)
+        x_ff = np.zeros(12)
         last_ref: list = []
 
         def ref_changed(r: dict) -> bool:
@@ -300,9 +308,8 @@ class Simulation:
                 if mag_sel.size:
                     mags = s.magnetometer.sample(R[mag_sel])
                     mag_last = mags[-1]
-                    for j in range(mag_sel.size):
-                        emit("/sensors/mag", ks[mag_sel[j]] * dt,
-                             {"field_gauss": mags[j].tolist()})
+                    # recorded: the sample the estimators use (the newest of the period)
+                    emit("/sensors/mag", ks[mag_sel[-1]] * dt, {"field": mag_last.tolist()})
                 baro_sel = np.nonzero(ks % n_baro == 0)[0]
                 new_baro = False
                 if baro_sel.size:
@@ -311,31 +318,28 @@ class Simulation:
                     baro_h = float(s.barometer.altitude(press[-1]))
                     new_baro = True
                     for j, kk in enumerate(ks[baro_sel]):
-                        emit("/sensors/baro", kk * dt, {"pressure_pa": float(press[j]),
-                                                        "altitude_m": float(
-                                                            s.barometer.altitude(press[j]))})
-                emit("/sensors/imu", t, {"accel_mps2": acc_m.tolist(),
-                                         "gyro_radps": gyr_m.tolist()})
+                        emit("/sensors/baro", kk * dt, {"pressure_pa": float(press[j])})
+                emit("/sensors/imu", t, {"accel": acc_m.tolist(), "gyro": gyr_m.tolist()})
                 if mag_last is None:
                     mag_last = s.magnetometer.sample(R[-1])
+                # NED acceleration from the (ideal, section 4.4) horizontal velocity
+                a_ned[0:2] = (truth[-1, 3:5] - v_prev) / tick_dt
+                v_prev = truth[-1, 3:5].copy()
+                # accelerometer at the CG: remove the lever-arm terms of eq. 2.6.2 using the gyro
+                w_est = gyr_m - qf.bias
+                alpha = (w_est - w_prev) / tick_dt if started else np.zeros(3)
+                w_prev = w_est
+                acc_cg = acc_m - _cross(alpha, r_imu) - _cross(w_est, _cross(w_est, r_imu))
                 if not started:
-                    qf.initialise(acc_m, mag_last)
+                    qf.initialise(acc_cg, mag_last, a_ned)
                     ekf.x = qf.euler.copy()
                     started = True
                 # ---- attitude estimation (both), altitude estimation (both)
                 e_thesis = ekf.update(gyr_m, acc_m, mag_last)
-                # NED acceleration from the (ideal, section 4.4) horizontal velocity
-                a_ned[0:2] = (truth[-1, 3:5] - v_prev) / tick_dt
-                v_prev = truth[-1, 3:5].copy()
-                e_impr = qf.update(gyr_m, acc_m, mag_last, tick_dt, a_ned)
+                e_impr = qf.update(gyr_m, acc_cg, mag_last, tick_dt, a_ned)
                 Rq = R[-1] if cfg.estimator == "truth" else _single_rotation(qf.q)
-                # accelerometer at the CG: remove the lever-arm terms of eq. 2.6.2 using the gyro
-                w_est = gyr_m - qf.bias
-                alpha = (w_est - w_prev) / tick_dt
-                w_prev = w_est
-                acc_cg = acc_m - np.cross(alpha, r_imu) - np.cross(w_est, np.cross(w_est, r_imu))
                 # the mean of the period's samples belongs to the attitude half a period ago
-                acc_cg = acc_cg - np.cross(w_est, acc_cg) * (0.5 * tick_dt)
+                acc_cg = acc_cg - _cross(w_est, acc_cg) * (0.5 * tick_dt)
                 a_down = float(Rq[2] @ acc_cg + g)
                 kf_acc.predict(a_down, tick_dt)
                 if new_baro:
@@ -369,7 +373,10 @@ class Simulation:
                     e[8] = (e[8] + math.pi) % (2 * math.pi) - math.pi
                     if tick % n_alt == 0:
                         u_alt = -(K_alt @ e[alt_idx])
-                    if ref_changed(ref):
+                    if cfg.tilt_compensation == "estimate":
+                        x_ff[6:8] = x_est[6:8]
+                        u_ff = self.lqr.feedforward(x_ff)
+                    elif cfg.tilt_compensation == "reference" and ref_changed(ref):
                         u_ff = self.lqr.feedforward(x_ref)
                     pwm = np.clip(self.trim_pwm + u_ff - K_rest @ e[non_alt] + u_alt,
                                   self.pwm_min, self.pwm_max)
@@ -379,7 +386,7 @@ class Simulation:
                     pwm = self._cascade_step(x_est, ref, tick_dt, tick % n_alt == 0,
                                              n_alt * tick_dt)
                 tick += 1
-                emit("/estimate/state", t, _state_msg(x_est, cfg.estimator))
+                emit("/estimate/state", t, _state_msg(x_est))
                 emit("/estimate/thesis", t, {
                     "roll": float(e_thesis[0]), "pitch": float(e_thesis[1]),
                     "yaw": float(e_thesis[2]), "z": float(-alt_thesis[1]),
@@ -432,8 +439,8 @@ def _single_rotation(q: np.ndarray) -> np.ndarray:
     return _quat_rotations(q.reshape(1, 4))[0]
 
 
-def _state_msg(x: np.ndarray, estimator: str) -> dict:
+def _state_msg(x: np.ndarray) -> dict:
     return {"roll": float(x[6]), "pitch": float(x[7]), "yaw": float(x[8]),
             "x": float(x[9]), "y": float(x[10]), "z": float(x[11]),
             "vx": float(x[3]), "vy": float(x[4]), "vz": float(x[5]),
-            "p": float(x[0]), "q": float(x[1]), "r": float(x[2]), "estimator": estimator}
+            "p": float(x[0]), "q": float(x[1]), "r": float(x[2])}

@@ -1,0 +1,101 @@
+"""PNG plots of a simulator run, laid out like the thesis' figures 4.1-4.11 (reads arrays only)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEG = 180.0 / np.pi
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _every(n: int, max_points: int = 3000) -> slice:
+    return slice(None, None, max(1, n // max_points))
+
+
+def plot_run(rec: Any, out_dir: Path, title: str) -> list[Path]:
+    """Write attitude.png, position.png, actuators.png and estimation.png; return the paths."""
+    plt = _mpl()
+    out_dir = Path(out_dir)
+    tr, ref = rec["/truth/state"], rec["/reference"]
+    st, sr = _every(len(tr["t"])), _every(len(ref["t"]))
+    paths = []
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, k in zip(axes, ("roll", "pitch", "yaw")):
+        y = np.unwrap(tr[k]) if k == "yaw" else tr[k]
+        r = np.unwrap(ref[k]) if k == "yaw" else ref[k]
+        ax.plot(tr["t"][st], y[st] * DEG, label="response")
+        ax.plot(ref["t"][sr], r[sr] * DEG, "--", label="reference")
+        ax.set_ylabel(f"{k} [deg]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(f"{title}: attitude")
+    axes[-1].set_xlabel("time [s]")
+    paths.append(_save(fig, out_dir / "attitude.png", plt))
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, k in zip(axes, ("x", "y", "z")):
+        sign = -1.0 if k == "z" else 1.0
+        ax.plot(tr["t"][st], sign * tr[k][st], label="response")
+        ax.plot(ref["t"][sr], sign * ref[k][sr], "--", label="reference")
+        ax.set_ylabel("height -z [m]" if k == "z" else f"{k} [m]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(f"{title}: position (NED)")
+    axes[-1].set_xlabel("time [s]")
+    paths.append(_save(fig, out_dir / "position.png", plt))
+
+    pwm = rec["/actuators/pwm"]
+    sp = _every(len(pwm["t"]))
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for i in range(pwm["motor_us"].shape[1]):
+        axes[0].plot(pwm["t"][sp], pwm["motor_us"][sp, i], label=f"motor {i + 1}")
+    for i, name in enumerate(("phi2", "phi4", "theta2", "theta4")[:pwm["servo_us"].shape[1]]):
+        axes[1].plot(pwm["t"][sp], pwm["servo_us"][sp, i], label=name)
+    axes[0].set_ylabel("motor PWM [us]")
+    axes[1].set_ylabel("servo PWM [us]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8, ncol=4)
+    axes[0].set_title(f"{title}: actuator commands (fig. 5.8 layout)")
+    axes[-1].set_xlabel("time [s]")
+    paths.append(_save(fig, out_dir / "actuators.png", plt))
+
+    if "/estimate/thesis" in rec and "/estimate/improved" in rec:
+        fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
+        for ax, k in zip(axes, ("roll", "pitch", "yaw", "z", "vz")):
+            scale = DEG if k in ("roll", "pitch", "yaw") else (-1.0)
+            f = np.unwrap if k == "yaw" else (lambda a: a)
+            ax.plot(tr["t"][st], f(tr[k][st]) * scale, "k", lw=1.5, label="truth")
+            for topic, lab in (("/estimate/thesis", "thesis EKF/KF"),
+                               ("/estimate/improved", "improved")):
+                e = rec[topic]
+                se = _every(len(e["t"]))
+                ax.plot(e["t"][se], f(e[k][se]) * scale, lw=0.8, label=lab)
+            unit = "deg" if k in ("roll", "pitch", "yaw") else ("m" if k == "z" else "m/s")
+            name = {"z": "height", "vz": "climb rate"}.get(k, k)
+            ax.set_ylabel(f"{name} [{unit}]")
+            ax.grid(True, alpha=0.3)
+        axes[0].legend(loc="upper right", fontsize=8)
+        axes[0].set_title(f"{title}: estimation (figs. 4.8, 4.9)")
+        axes[-1].set_xlabel("time [s]")
+        paths.append(_save(fig, out_dir / "estimation.png", plt))
+    return paths
+
+
+def _save(fig: Any, path: Path, plt: Any) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path

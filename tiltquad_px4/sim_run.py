@@ -1,0 +1,86 @@
+"""Run one scenario into a folder: DIR/run.mcap, DIR/metrics.json and PNG plots.
+
+The glue between the simulator, the recording format and the metrics: the simulator streams
+messages into a :class:`~tiltquad_px4.recording.Recorder` as it runs; metrics.json is computed
+from the file read back (the recorded data), so a run and its numbers cannot disagree.  A
+Ctrl-C closes the recording properly (everything up to the interrupt stays readable) and is
+re-raised.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from tiltquad_px4.errors import UserError
+from tiltquad_px4.recording import Channel, Field, Recorder, read_recording
+from tiltquad_px4.scenarios import Scenario
+from tiltquad_px4.sim import SimConfig, Simulation
+from tiltquad_px4.sim_metrics import run_metrics
+
+_EST_FIELDS = {**{k: Field("number", "rad") for k in ("roll", "pitch", "yaw")},
+               "z": Field("number", "m (NED)"), "vz": Field("number", "m/s (NED)"),
+               "gyro_bias": Field("array", "rad/s", 3)}
+
+#: the simulator's channels beyond the common set: both estimator families side by side
+SIM_CHANNELS = (
+    Channel("/estimate/thesis", "EstimateSummary",
+            "Thesis-faithful estimators: attitude EKF (Algorithm 1) and altitude KF (4.4.15)",
+            _EST_FIELDS),
+    Channel("/estimate/improved", "EstimateSummary",
+            "Improved estimators: quaternion complementary filter, accelerometer-aided KF",
+            _EST_FIELDS),
+)
+
+
+def _progress_printer(label: str) -> Callable[[float], None]:
+    last = [-1]
+
+    def show(frac: float) -> None:
+        pct = int(frac * 100)
+        if pct // 10 != last[0] // 10:
+            last[0] = pct
+            print(f"\r  {label}: {pct:3d} %", end="", file=sys.stderr, flush=True)
+    return show
+
+
+def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: int = 0,
+                  config: SimConfig = SimConfig(), mixer: Callable | None = None,
+                  plots: bool = True, progress: bool = True, linear_model: Any = None,
+                  extra_info: dict | None = None) -> dict:
+    """Simulate ``scenario`` and write run.mcap, metrics.json (and PNGs) into ``out_dir``.
+
+    Returns the metrics dict (also written to metrics.json) with the real-time factor.
+    """
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{out}: cannot create the output folder: {exc.strerror}") from None
+    sim = Simulation(vehicle, scenario, config, seed=seed, mixer=mixer, linear_model=linear_model)
+    info = {"vehicle": vehicle.name, "seed": seed, "controller": config.controller,
+            "estimator": config.estimator, "weights": config.weights.source,
+            "attitude_rate_hz": config.attitude_rate, "altitude_rate_hz": config.altitude_rate,
+            "plant_rate_hz": config.plant_rate, **(extra_info or {})}
+    mcap_path = out / "run.mcap"
+    show = _progress_printer(scenario.name) if progress else None
+    with Recorder(mcap_path, metadata={"scenario": scenario.name, **info},
+                  extra_channels=SIM_CHANNELS) as rec:
+        try:
+            result = sim.run(rec.write, progress=show)
+        finally:
+            if progress:
+                print(file=sys.stderr)
+    data = read_recording(mcap_path)
+    info["real_time_factor"] = round(result.real_time_factor, 1)
+    info["wall_time_s"] = round(result.wall_time_s, 3)
+    metrics = run_metrics(data, scenario, info)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    if plots:
+        from tiltquad_px4.sim_plots import plot_run
+
+        plot_run(data, out, scenario.name)
+    return metrics
