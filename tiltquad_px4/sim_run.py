@@ -48,13 +48,14 @@ def _progress_printer(label: str) -> Callable[[float], None]:
 
 
 def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: int = 0,
-                  config: SimConfig = SimConfig(), mixer: Callable | None = None,
+                  config: SimConfig | None = None, mixer: Callable | None = None,
                   plots: bool = True, progress: bool = True, linear_model: Any = None,
                   extra_info: dict | None = None) -> dict:
     """Simulate ``scenario`` and write run.mcap, metrics.json (and PNGs) into ``out_dir``.
 
     Returns the metrics dict (also written to metrics.json) with the real-time factor.
     """
+    config = config if config is not None else SimConfig()
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
