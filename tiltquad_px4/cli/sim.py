@@ -1,0 +1,127 @@
+"""``tiltquad-px4 sim``: run a closed-loop scenario into a folder (MCAP, metrics.json, plots)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from tiltquad_px4.cli.model import add_vehicle_option
+from tiltquad_px4.control import WEIGHT_SETS
+from tiltquad_px4.errors import UserError
+from tiltquad_px4.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
+from tiltquad_px4.vehicle import load_vehicle
+
+
+def register(sub: Any) -> None:
+    sim = sub.add_parser("sim", help="closed-loop simulation: scenarios, MCAP, metrics, plots")
+    ssub = sim.add_subparsers(dest="command", metavar="SUBCOMMAND")
+    ssub.required = True
+
+    p = ssub.add_parser(
+        "run", help="run one scenario: DIR/run.mcap, DIR/metrics.json and PNG plots",
+        description="Run a built-in scenario (" + ", ".join(BUILTIN) + ") or a scenario TOML "
+                    "file on the nonlinear model with sensor noise; write DIR/run.mcap, "
+                    "DIR/metrics.json and PNG plots.")
+    p.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or TOML file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
+    add_vehicle_option(p)
+    p.add_argument("--controller", choices=CONTROLLERS, default="lqr",
+                   help="lqr (thesis LQRs, default) or cascade (PX4-style attitude/rate "
+                        "controller through a generated mixer file)")
+    p.add_argument("--mixer", metavar="FILE",
+                   help="PX4 main mixer file for --controller cascade (default: generated "
+                        "for the vehicle)")
+    p.add_argument("--aux-mixer", metavar="FILE",
+                   help="PX4 aux (servo) mixer file for --controller cascade")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="improved",
+                   help="estimator in the loop: improved (default), thesis (EKF Algorithm 1 "
+                        "+ altitude KF) or truth; both families are always recorded")
+    p.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="tuned",
+                   help="LQR weights (default tuned; thesis-separate = eqs. 4.3.2-4.3.4, "
+                        "thesis-estimators = eq. 4.5.1)")
+    p.add_argument("--attitude-rate", type=float, default=40.0, metavar="HZ",
+                   help="attitude loop rate (thesis 40 Hz)")
+    p.add_argument("--altitude-rate", type=float, default=20.0, metavar="HZ",
+                   help="altitude loop rate (thesis 20 Hz)")
+    p.add_argument("--plant-rate", type=float, default=1000.0, metavar="HZ",
+                   help="plant step rate (default 1000 Hz)")
+    p.add_argument("--tilt-compensation", choices=TILT_COMPENSATION, default="estimate",
+                   help="rotor counter-tilt keeping the thrust vertical (default estimate)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
+    p.set_defaults(func=cmd_run)
+
+    p = ssub.add_parser("scenarios", help="list the built-in scenarios")
+    p.set_defaults(func=cmd_scenarios)
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    for name in BUILTIN:
+        sc = load_scenario(name)
+        print(f"{name:32s} {sc.duration:5.0f} s  fig. {sc.figure:9s} {sc.description}")
+    return 0
+
+
+def build_config(args: argparse.Namespace) -> SimConfig:
+    """SimConfig from the command-line options."""
+    return SimConfig(plant_rate=args.plant_rate, attitude_rate=args.attitude_rate,
+                     altitude_rate=args.altitude_rate, controller=args.controller,
+                     estimator=args.estimator, weights=WEIGHT_SETS[args.weights],
+                     tilt_compensation=args.tilt_compensation)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from tiltquad_px4.sim_run import run_to_folder
+
+    vehicle = load_vehicle(args.vehicle)
+    scenario = load_scenario(args.scenario)
+    config = build_config(args)
+    config.check()
+    mixer = None
+    if args.controller == "cascade":
+        from tiltquad_px4.sim_mixer import mixer_for
+
+        mixer = mixer_for(vehicle, args.mixer, args.aux_mixer)
+    elif args.mixer or args.aux_mixer:
+        raise UserError("--mixer/--aux-mixer: only used with --controller cascade")
+    metrics = run_to_folder(vehicle, scenario, args.out, seed=args.seed, config=config,
+                            mixer=mixer, plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(metrics, indent=2))
+    else:
+        print(summary(metrics))
+    print(f"wrote {args.out}/run.mcap, {args.out}/metrics.json"
+          + ("" if args.no_plots else " and PNG plots"), file=sys.stderr)
+    return 0
+
+
+def _fmt(v: Any, nd: int = 2) -> str:
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def summary(m: dict) -> str:
+    """Short human-readable summary of a metrics dict."""
+    out = [f"{m['scenario']}: {m.get('controller')} controller, {m.get('estimator')} estimator, "
+           f"seed {m.get('seed')}, {m.get('real_time_factor')}x real time"]
+    if m["steps"]:
+        out.append(f"  {'signal':6s} {'from':>8s} {'to':>8s} {'rise s':>7s} {'settle s':>8s} "
+                   f"{'overshoot %':>11s} {'ss error':>9s}")
+        for s in m["steps"]:
+            out.append(f"  {s['signal']:6s} {s['initial']:8.2f} {s['reference']:8.2f} "
+                       f"{_fmt(s['rise_time_s']):>7s} {_fmt(s['settling_time_s']):>8s} "
+                       f"{_fmt(s['overshoot_pct'], 1):>11s} {_fmt(s['steady_state_error'], 3):>9s}"
+                       f" {s['unit']}")
+    if "drift_m" in m:
+        out.append(f"  drift_m {m['drift_m']:.3f}")
+    if "altitude_drop_m" in m:
+        out.append(f"  altitude_drop_m {m['altitude_drop_m']:.3f}")
+    if "estimation" in m:
+        e = m["estimation"]
+        out.append(f"  estimation ({e['estimator']}): angle rmse {_fmt(e['angle']['rmse'], 3)} "
+                   f"deg, altitude rmse {_fmt(e['altitude']['rmse'], 3)} m, vertical velocity "
+                   f"rmse {_fmt(e['vertical_velocity']['rmse'], 3)} m/s")
+    return "\n".join(out)
