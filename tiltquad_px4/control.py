@@ -78,7 +78,7 @@ THESIS_BRYSON = LqrWeights(
 #: Lower rate weights and higher angle weights keep the bandwidth and give > 60 deg / 11 dB.
 TUNED = LqrWeights(
     q_att=(200, 200, 1500, 8000, 8000, 8000), q_alt=(200, 1000),
-    q_pos=(2500, 2500, 3500, 3500), r_att=0.1, r_alt=0.1, r_pos=0.1,
+    q_pos=(8000, 8000, 3500, 3500), r_att=0.1, r_alt=0.1, r_pos=0.1,
     source="retuned from eq. 4.5.1 for margins with actuator lag and 40 Hz sampling")
 
 WEIGHT_SETS = {
@@ -277,15 +277,15 @@ class CascadeGains:
     Altitude: vz setpoint = z_p (z_sp - z); thrust = hover + vz_p e_vz + vz_i int(e_vz).
     """
 
-    att_p: tuple[float, float, float] = (5.0, 5.0, 2.5)
+    att_p: tuple[float, float, float] = (3.0, 3.0, 3.0)
     rate_max: tuple[float, float, float] = (3.5, 3.5, 3.5)
-    rate_p: tuple[float, float, float] = (0.06, 0.08, 0.12)
-    rate_i: tuple[float, float, float] = (0.05, 0.05, 0.05)
-    rate_d: tuple[float, float, float] = (0.002, 0.002, 0.0)
+    rate_p: tuple[float, float, float] = (0.04, 0.03, 0.15)
+    rate_i: tuple[float, float, float] = (0.02, 0.015, 0.1)
+    rate_d: tuple[float, float, float] = (0.0005, 0.0004, 0.0)
     rate_int_limit: float = 0.3
     z_p: float = 1.5
-    vz_p: float = 0.25
-    vz_i: float = 0.1
+    vz_p: float = 0.08
+    vz_i: float = 0.03
     vz_max: float = 2.0
     hover_thrust: float = 0.5
 

@@ -9,6 +9,7 @@ the opposite sign, so :class:`ThesisAttitudeEkf` negates the reading before usin
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +97,17 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
+def _rotate(q: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+    """q * exp(rotvec / 2): rotate a body->NED quaternion by a body rotation vector [rad]."""
+    ang = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
+    if ang < 1e-12:
+        return q
+    s = math.sin(ang / 2) / ang
+    out = _quat_mul(q, np.array([math.cos(ang / 2), s * rotvec[0], s * rotvec[1],
+                                 s * rotvec[2]]))
+    return out / math.sqrt(out @ out)
+
+
 def quat_to_rotation(q: np.ndarray) -> np.ndarray:
     """Body -> NED rotation matrix of a unit quaternion (w, x, y, z)."""
     w, x, y, z = q
@@ -131,6 +143,8 @@ class ComplementaryGains:
     k_acc: float = 1.5
     k_bias: float = 0.02
     acc_gate: float = 0.8
+    startup_s: float = 1.0        # first seconds with startup_factor times the gains
+    startup_factor: float = 6.0
 
 
 class QuaternionAttitudeFilter:
@@ -152,6 +166,7 @@ class QuaternionAttitudeFilter:
         self.gains = gains
         self.q = euler_to_quat(np.zeros(3) if euler0 is None else np.asarray(euler0, float))
         self.bias = np.zeros(3)
+        self._t = 0.0
 
     def initialise(self, accel: np.ndarray, mag: np.ndarray,
                    accel_ned: np.ndarray | None = None) -> None:
@@ -187,26 +202,25 @@ class QuaternionAttitudeFilter:
         removes the bias of sustained accelerations.
         """
         gn = self.gains
+        boost = gn.startup_factor if self._t < gn.startup_s else 1.0
+        self._t += dt
+        # propagate with the gyro first: the magnetometer sample is the newest of the period
+        self.q = _rotate(self.q, (gyro - self.bias) * dt)
         R = quat_to_rotation(self.q)
         err = np.zeros(3)
         if mag is not None:
             m = mag / np.linalg.norm(mag)
-            err += gn.k_mag * _cross3(m, R.T @ self.field_dir)
+            err += boost * gn.k_mag * _cross3(m, R.T @ self.field_dir)
         an = np.linalg.norm(accel)
         ref = np.array([0.0, 0.0, self.g])
         if accel_ned is not None:
             ref = ref - accel_ned
         rn = np.linalg.norm(ref)
         if abs(an - rn) < gn.acc_gate:
-            err += gn.k_acc * _cross3(-accel / an, R.T @ (ref / rn))
-        self.bias -= gn.k_bias * err * dt
-        w = gyro - self.bias + err
-        ang = np.linalg.norm(w) * dt
-        if ang > 1e-12:
-            axis = w / np.linalg.norm(w)
-            dq = np.concatenate([[np.cos(ang / 2)], np.sin(ang / 2) * axis])
-            self.q = _quat_mul(self.q, dq)
-            self.q /= np.linalg.norm(self.q)
+            err += boost * gn.k_acc * _cross3(-accel / an, R.T @ (ref / rn))
+        if boost == 1.0:
+            self.bias -= gn.k_bias * err * dt
+        self.q = _rotate(self.q, err * dt)
         return quat_to_euler(self.q)
 
     @property

@@ -14,6 +14,7 @@ gyro, section 4.4) and the newest magnetometer and barometer samples.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -200,7 +201,10 @@ class Simulation:
         if config.controller == "cascade" and mixer is None:
             raise UserError("controller: 'cascade' needs a mixer (normalised commands -> PWM)")
         self.mixer = mixer
-        self.cascade = CascadeController(config.cascade)
+        gains = config.cascade
+        if mixer is not None and hasattr(mixer, "hover_thrust"):
+            gains = dataclasses.replace(gains, hover_thrust=mixer.hover_thrust(self.trim_pwm))
+        self.cascade = CascadeController(gains)
         self.sensors = SensorSuite.from_vehicle(v, self.rng, home_altitude=config.home_altitude)
         self.plant = Plant(v, dt=1.0 / config.plant_rate)
 
@@ -251,6 +255,7 @@ class Simulation:
         non_alt = [i for i in range(12) if i not in alt_idx]
         K_rest = K[:, non_alt]
 
+        self._align(qf, ekf)
         truth = np.empty((n_tick, 19))
         dbc = None
         if cfg.dead_band_compensation:
@@ -330,10 +335,7 @@ class Simulation:
                 alpha = (w_est - w_prev) / tick_dt if started else np.zeros(3)
                 w_prev = w_est
                 acc_cg = acc_m - _cross(alpha, r_imu) - _cross(w_est, _cross(w_est, r_imu))
-                if not started:
-                    qf.initialise(acc_cg, mag_last, a_ned)
-                    ekf.x = qf.euler.copy()
-                    started = True
+                started = True
                 # ---- attitude estimation (both), altitude estimation (both)
                 e_thesis = ekf.update(gyr_m, acc_m, mag_last)
                 e_impr = qf.update(gyr_m, acc_cg, mag_last, tick_dt, a_ned)
@@ -407,6 +409,21 @@ class Simulation:
             self.result = SimResult(sc.name, step * dt, _time.perf_counter() - wall0, step,
                                     interrupted)
         return self.result
+
+    def _align(self, qf: QuaternionAttitudeFilter, ekf: ThesisAttitudeEkf,
+               seconds: float = 1.0) -> None:
+        """Pre-flight alignment: both attitude estimators start from the mean of ``seconds``
+        of accelerometer and magnetometer samples with the vehicle held still at its initial
+        attitude (as PX4 aligns on the ground), through TRIAD."""
+        s, g = self.sensors, self.vehicle.gravity
+        R = self.plant.rotation
+        n_a = max(1, int(seconds * s.accelerometer.rate))
+        n_m = max(1, int(seconds * s.magnetometer.rate))
+        f = np.tile(R.T @ np.array([0.0, 0.0, -g]), (n_a, 1))
+        acc = s.accelerometer.sample(f, np.zeros((n_a, 3)), np.zeros((n_a, 3))).mean(axis=0)
+        mag = s.magnetometer.sample(np.broadcast_to(R, (n_m, 3, 3))).mean(axis=0)
+        qf.initialise(acc, mag)
+        ekf.x = qf.euler.copy()
 
     def _pressure_gradient(self, h: float) -> float:
         """|dp/dh| [Pa/m] of eq. 2.6.6 at height ``h`` above home."""

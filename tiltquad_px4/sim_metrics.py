@@ -80,7 +80,11 @@ def step_records(rec: Any, scenario: Scenario) -> list[dict]:
 
 def _stats(err: np.ndarray) -> dict:
     st = error_stats(err)
-    return {"rmse": st.rmse, "mean_abs": st.mean_abs, "max_abs": st.max_abs, "n": st.n}
+    e = np.asarray(err, dtype=float)
+    mean = float(np.mean(e[np.isfinite(e)])) if st.n else math.nan
+    # "mean": the signed mean (bias), the "mean error" of thesis table 4.3
+    return {"rmse": st.rmse, "mean_abs": st.mean_abs, "max_abs": st.max_abs, "mean": mean,
+            "n": st.n}
 
 
 def estimation_errors(rec: Any, topic: str) -> dict:

@@ -17,6 +17,9 @@ from tiltquad_px4.errors import UserError
 GROUPS = [
     "model",
     "mixer",
+    "control",
+    "sim",
+    "demo",
 ]
 
 

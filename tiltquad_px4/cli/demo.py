@@ -1,0 +1,39 @@
+"""``tiltquad-px4 demo``: the main job on the built-in ALIV3, no arguments needed."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from tiltquad_px4.cli.model import add_vehicle_option
+from tiltquad_px4.errors import UserError
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "demo", help="generate the PX4 files, run the thesis scenarios, compare with the thesis",
+        description="Generate the mixers and airframes, run every built-in scenario (thesis "
+                    "figs. 4.1-4.11, section 5.3) and the estimation scenario over several "
+                    "seeds, fly the attitude steps through the generated mixer, and write MCAP "
+                    "files, PNG plots, index.html, table.md (thesis target / thesis result / "
+                    "ours) and summary.json into the output folder.")
+    p.add_argument("--out", default="tiltquad-demo", metavar="DIR",
+                   help="output folder (default ./tiltquad-demo)")
+    add_vehicle_option(p)
+    p.add_argument("--seeds", type=int, default=10,
+                   help="seeds of the estimation scenario for tables 4.2/4.3 (default 10)")
+    p.add_argument("--jobs", type=int, default=2, help="parallel simulator processes (default 2)")
+    p.set_defaults(func=cmd_demo)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from tiltquad_px4.sim_demo import run_demo, table_markdown
+
+    if args.seeds < 1:
+        raise UserError(f"--seeds: must be >= 1, got {args.seeds}")
+    if args.jobs < 1:
+        raise UserError(f"--jobs: must be >= 1, got {args.jobs}")
+    summary = run_demo(args.out, args.vehicle, seeds=args.seeds, jobs=args.jobs)
+    print(table_markdown(summary["table"]))
+    print(f"\n{summary['passed']} of {summary['rows']} rows pass; open {args.out}/index.html")
+    return 0

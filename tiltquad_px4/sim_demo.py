@@ -1,0 +1,321 @@
+"""The demo: generate the PX4 files, run the thesis scenarios, compare with the thesis.
+
+Writes into one folder: ``px4/`` (generated mixers and airframes), ``scenarios/<name>/``
+(run.mcap, metrics.json, PNG plots of every built-in scenario), ``mixer-in-the-loop/``
+(attitude steps flown by the PX4-style cascade through the generated mixer files),
+``estimation-seeds/seed-N/`` (the estimation scenario over several seeds for tables 4.2/4.3),
+``table.md`` and ``summary.json`` (thesis target / thesis result / ours) and ``index.html``.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tiltquad_px4.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim import SimConfig
+
+#: thesis table 4.2 (attitude EKF error; the "RMSE [deg^2]" column read as printed)
+TABLE_4_2 = {"roll": {"rmse": 0.114, "mean": 0.242, "max": 0.551},
+             "pitch": {"rmse": 0.161, "mean": 0.233, "max": 0.306},
+             "yaw": {"rmse": 0.245, "mean": 0.416, "max": 0.612}}
+#: thesis table 4.3 (altitude KF error)
+TABLE_4_3 = {"vertical_velocity": {"rmse": 0.141, "mean": 0.019, "max": 0.509},
+             "altitude": {"rmse": 0.027, "mean": 0.003, "max": 0.075}}
+
+
+@dataclass(frozen=True)
+class Job:
+    """One simulator run of the demo."""
+
+    label: str
+    scenario: str
+    out: str
+    seed: int
+    controller: str
+    plots: bool
+    attitude_rate: float = 40.0
+
+
+_STATE: dict[str, Any] = {}
+
+
+def _init_worker(vehicle: Any, lin: Any, mixer_files: tuple[str | None, str | None],
+                 vehicle_spec: str) -> None:
+    _STATE.update(vehicle=vehicle, lin=lin, mixer_files=mixer_files, spec=vehicle_spec)
+
+
+def _run_job(job: Job) -> tuple[Job, dict, float]:
+    from tiltquad_px4.sim_run import run_to_folder
+
+    t0 = time.perf_counter()
+    v = _STATE["vehicle"]
+    mixer = None
+    if job.controller == "cascade":
+        from tiltquad_px4.sim_mixer import mixer_for
+
+        main, aux = _STATE["mixer_files"]
+        mixer = mixer_for(_STATE["spec"], v, main, aux)
+    cfg = SimConfig(controller=job.controller, attitude_rate=job.attitude_rate)
+    m = run_to_folder(v, load_scenario(job.scenario), job.out, seed=job.seed, config=cfg,
+                      mixer=mixer, plots=job.plots, progress=False, linear_model=_STATE["lin"])
+    return job, m, time.perf_counter() - t0
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_demo(out_dir: str | Path = "tiltquad-demo", vehicle_spec: str = "aliv3",
+             seeds: int = 10, jobs: int = 2) -> dict:
+    """Run everything and write the folder; returns the summary dict (summary.json)."""
+    from tiltquad_px4.linear import linearize
+    from tiltquad_px4.vehicle import load_vehicle
+
+    t_start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    vehicle = load_vehicle(vehicle_spec)
+    _say(f"tiltquad-px4 demo: vehicle {vehicle.name} -> {out}/")
+    main_mix = aux_mix = None
+    generated: list[str] = []
+    try:
+        from tiltquad_px4.px4.generate import generate
+
+        paths = generate(vehicle_spec, out / "px4", px4="both", layout="main4+aux4")
+        generated = [str(p.relative_to(out)) for p in paths]
+        mains = [p for p in paths if p.name.endswith(".main.mix") and "main8" not in p.name]
+        auxs = [p for p in paths if p.name.endswith(".aux.mix")]
+        main_mix = str(mains[0]) if mains else None
+        aux_mix = str(auxs[0]) if auxs else None
+        _say(f"  generated {len(paths)} PX4 files (mixers, airframes) in {out}/px4")
+    except ImportError:  # pragma: no cover - the generator is part of the package
+        _say("  PX4 file generator not available: mixer-in-the-loop skipped")
+    lin = linearize(vehicle)
+
+    job_list = [Job(n, n, str(out / "scenarios" / n), 0, "lqr", True) for n in BUILTIN]
+    if main_mix is not None:
+        job_list.append(Job("mixer-in-the-loop", "attitude-steps",
+                            str(out / "mixer-in-the-loop" / "attitude-steps"), 0, "cascade",
+                            True, attitude_rate=100.0))
+    job_list += [Job(f"estimation seed {s}", "estimation",
+                     str(out / "estimation-seeds" / f"seed-{s}"), s, "lqr", False)
+                 for s in range(1, seeds + 1)]
+    results: dict[str, dict] = {}
+    n = len(job_list)
+    init = (vehicle, lin, (main_mix, aux_mix), vehicle_spec)
+    if jobs > 1:
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp
+        with ctx.Pool(jobs, initializer=_init_worker, initargs=init) as pool:
+            for k, (job, m, dt) in enumerate(pool.imap_unordered(_run_job, job_list), 1):
+                results[job.label] = m
+                _say(f"  [{k:2d}/{n}] {job.label:34s} {dt:5.1f} s "
+                     f"({m['real_time_factor']}x real time)")
+    else:
+        _init_worker(*init)
+        for k, job in enumerate(job_list, 1):
+            job, m, dt = _run_job(job)
+            results[job.label] = m
+            _say(f"  [{k:2d}/{n}] {job.label:34s} {dt:5.1f} s "
+                 f"({m['real_time_factor']}x real time)")
+    summary = build_summary(results, seeds)
+    summary["generated_px4_files"] = generated
+    summary["wall_time_s"] = round(time.perf_counter() - t_start, 1)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    (out / "table.md").write_text(table_markdown(summary["table"]) + "\n", encoding="utf-8")
+    (out / "index.html").write_text(html_report(summary, results, out), encoding="utf-8")
+    _say(f"  wrote {out}/index.html, table.md, summary.json in {summary['wall_time_s']} s")
+    return summary
+
+
+# ------------------------------------------------------------------------- the comparison
+
+def _steps(m: dict, signal: str) -> list[dict]:
+    return [s for s in m["steps"] if s["signal"] == signal]
+
+
+def _worst(m: dict, signal: str, key: str) -> float:
+    vals = [s[key] for s in _steps(m, signal)]
+    if not vals:
+        return math.nan
+    if any(v is None for v in vals):
+        return math.inf            # never reached / never settled
+    return float(max(vals))
+
+
+def _row(quantity: str, target: str, thesis: str, ours: float, unit: str, ok: bool | None,
+         faithful: float | None = None) -> dict:
+    return {"quantity": quantity, "thesis_target": target, "thesis_result": thesis,
+            "ours_thesis_faithful": faithful, "ours": ours, "unit": unit,
+            "pass": ok}
+
+
+def _mean_over_seeds(results: dict, seeds: int, family: str, group: str, axis: str | None,
+                     stat: str) -> float:
+    vals = []
+    for s in range(1, seeds + 1):
+        m = results.get(f"estimation seed {s}")
+        if m is None:
+            continue
+        g = m["estimation_by_estimator"][family][group]
+        g = g[axis] if axis else g
+        v = g[stat]
+        vals.append(abs(v) if stat == "mean" else v)
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def build_summary(results: dict, seeds: int) -> dict:
+    """The thesis target / thesis result / ours table and the per-scenario metrics."""
+    rows = []
+    att = results["attitude-steps"]
+    for sig in ("roll", "pitch"):
+        r, s = _worst(att, sig, "rise_time_s"), _worst(att, sig, "settling_time_s")
+        rows.append(_row(f"{sig} step rise time (worst step)", "< 1 s", "met (fig. 4.1)", r,
+                         "s", r < 1.0))
+        rows.append(_row(f"{sig} step settling time, 2 %", "< 3 s", "met (fig. 4.1)", s, "s",
+                         s < 3.0))
+    r, s = _worst(att, "yaw", "rise_time_s"), _worst(att, "yaw", "settling_time_s")
+    rows.append(_row("yaw step rise time", "< 3 s", "met (fig. 4.1)", r, "s", r < 3.0))
+    rows.append(_row("yaw step settling time, 2 %", "< 10 s", "met (fig. 4.1)", s, "s", s < 10))
+    alt = results["altitude-step"]
+    r, s = _worst(alt, "z", "rise_time_s"), _worst(alt, "z", "settling_time_s")
+    rows.append(_row("altitude step rise time", "< 3 s", "met (fig. 4.2)", r, "s", r < 3.0))
+    rows.append(_row("altitude step settling time, 2 %", "< 10 s", "met (fig. 4.2)", s, "s",
+                     s < 10.0))
+    pos = results["position-steps"]
+    for sig, fig in (("x", "4.4"), ("y", "4.5")):
+        r, s = _worst(pos, sig, "rise_time_s"), _worst(pos, sig, "settling_time_s")
+        o = _worst(pos, sig, "overshoot_pct")
+        rows.append(_row(f"{sig} step rise time", "< 5 s", f"met (fig. {fig})", r, "s", r < 5))
+        rows.append(_row(f"{sig} step settling time, 2 %", "< 10 s", f"met (fig. {fig})", s, "s",
+                         s < 10))
+        rows.append(_row(f"{sig} step overshoot", "none", f"none (fig. {fig})", o, "%",
+                         o < 0.5))
+    d = max(results["position-hold"]["drift_m"], results["attitude-steps"]["drift_m"])
+    rows.append(_row("x/y drift during attitude manoeuvres", "small", "about 0.2 m (figs. "
+                     "4.6, 4.7)", d, "m", d <= 0.2))
+    unf = results["unfavourable-start"]
+    stab = max(_worst(unf, "roll", "settling_time_s"), _worst(unf, "pitch", "settling_time_s"))
+    rows.append(_row("unfavourable start: roll/pitch settled", "stable", "a few seconds "
+                     "(fig. 4.11)", stab, "s", stab < 5.0))
+    rows.append(_row("unfavourable start: altitude drop", "-", "0.5 m (fig. 4.11)",
+                     unf["altitude_drop_m"], "m", unf["altitude_drop_m"] <= 0.5))
+    rows.append(_row("unfavourable start: x/y excursion", "-", "within 0.3 m (fig. 4.11)",
+                     unf["drift_m"], "m", unf["drift_m"] <= 0.3))
+    # estimation tables 4.2 and 4.3, averaged over the seeds
+    for axis in ("roll", "pitch", "yaw"):
+        for stat, key in (("rmse", "rmse"), ("mean", "mean_abs"), ("max", "max_abs")):
+            ref = TABLE_4_2[axis][stat]
+            ours = _mean_over_seeds(results, seeds, "improved", "angle", axis, key)
+            faithful = _mean_over_seeds(results, seeds, "thesis", "angle", axis, key)
+            rows.append(_row(f"attitude estimation {axis} {stat} error (table 4.2)", "-",
+                             f"{ref:g} deg", ours, "deg", ours < ref and ours < faithful,
+                             faithful))
+    for group, unit in (("vertical_velocity", "m/s"), ("altitude", "m")):
+        for stat, key in (("rmse", "rmse"), ("mean", "mean"), ("max", "max_abs")):
+            ref = TABLE_4_3[group][stat]
+            ours = _mean_over_seeds(results, seeds, "improved", group, None, key)
+            faithful = _mean_over_seeds(results, seeds, "thesis", group, None, key)
+            name = "vertical velocity" if group == "vertical_velocity" else "altitude"
+            lab = "|mean| (bias)" if stat == "mean" else stat
+            rows.append(_row(f"{name} estimation {lab} error (table 4.3)", "-", f"{ref:g} {unit}",
+                             ours, unit, ours < ref and ours < faithful, faithful))
+    mil = results.get("mixer-in-the-loop")
+    if mil is not None:
+        worst = max(_worst(mil, "roll", "settling_time_s"),
+                    _worst(mil, "pitch", "settling_time_s"))
+        rows.append(_row("generated mixer in the loop: roll/pitch steps settled (cascade)",
+                         "stable", "flown (section 5.3)", worst, "s", worst < 3.0))
+    return {"seeds": seeds, "table": [_clean_row(r) for r in rows],
+            "passed": sum(1 for r in rows if r["pass"]), "rows": len(rows),
+            "scenarios": {k: v for k, v in results.items() if not k.startswith("estimation ")}}
+
+
+def _clean_row(r: dict) -> dict:
+    out = {}
+    for k, v in r.items():
+        out[k] = None if isinstance(v, float) and not math.isfinite(v) else v
+    return out
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "not reached"
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return str(v)
+
+
+def table_markdown(rows: list[dict]) -> str:
+    """The comparison table as Markdown."""
+    out = ["| quantity | thesis target | thesis result | ours, thesis-faithful estimators | "
+           "ours | pass |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        f = "" if r["ours_thesis_faithful"] is None else f"{_cell(r['ours_thesis_faithful'])} "\
+            f"{r['unit']}"
+        out.append(f"| {r['quantity']} | {r['thesis_target']} | {r['thesis_result']} | {f} | "
+                   f"{_cell(r['ours'])} {r['unit']} | {'yes' if r['pass'] else 'NO'} |")
+    return "\n".join(out)
+
+
+def html_report(summary: dict, results: dict, out: Path) -> str:
+    """A self-contained HTML summary linking the plots and recordings."""
+    esc = html.escape
+    rows = []
+    for r in summary["table"]:
+        f = "" if r["ours_thesis_faithful"] is None else \
+            f"{_cell(r['ours_thesis_faithful'])} {r['unit']}"
+        cls = "ok" if r["pass"] else "bad"
+        rows.append(f"<tr class='{cls}'><td>{esc(r['quantity'])}</td>"
+                    f"<td>{esc(r['thesis_target'])}</td><td>{esc(r['thesis_result'])}</td>"
+                    f"<td>{esc(f)}</td><td>{esc(_cell(r['ours']))} {esc(r['unit'])}</td>"
+                    f"<td>{'yes' if r['pass'] else 'NO'}</td></tr>")
+    sections = []
+    for label, m in results.items():
+        if label.startswith("estimation seed"):
+            continue
+        folder = Path("scenarios") / label if label in BUILTIN else \
+            Path("mixer-in-the-loop") / "attitude-steps"
+        imgs = "".join(f"<img src='{folder / p}' width='560'>" for p in
+                       ("attitude.png", "position.png", "actuators.png", "estimation.png")
+                       if (out / folder / p).exists())
+        steps = "".join(
+            f"<tr><td>{s['signal']}</td><td>{s['initial']:.2f}</td><td>{s['reference']:.2f}"
+            f"</td><td>{_cell(s['rise_time_s'])}</td><td>{_cell(s['settling_time_s'])}</td>"
+            f"<td>{_cell(s['overshoot_pct'])}</td><td>{_cell(s['steady_state_error'])}</td>"
+            f"<td>{s['unit']}</td></tr>" for s in m["steps"])
+        extra = []
+        for k in ("drift_m", "altitude_drop_m", "real_time_factor"):
+            if k in m:
+                extra.append(f"{k} = {_cell(m[k])}")
+        sc = load_scenario(m["scenario"])
+        sections.append(
+            f"<h2>{esc(label)}</h2><p>{esc(sc.description)}; {m.get('controller')} controller, "
+            f"{m.get('estimator')} estimator. {esc(', '.join(extra))}. "
+            f"<a href='{folder}/run.mcap'>run.mcap</a> · "
+            f"<a href='{folder}/metrics.json'>metrics.json</a></p>"
+            + (f"<table><tr><th>signal</th><th>from</th><th>to</th><th>rise s</th>"
+               f"<th>settling s</th><th>overshoot %</th><th>ss error</th><th>unit</th></tr>"
+               f"{steps}</table>" if steps else "") + f"<div>{imgs}</div>")
+    return ("<!doctype html><html><head><meta charset='utf-8'><title>tiltquad-px4 demo</title>"
+            "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}"
+            "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;"
+            "padding:3px 6px;font-size:13px}tr.bad td{background:#fdd}tr.ok td:last-child"
+            "{background:#dfd}</style></head><body>"
+            f"<h1>tiltquad-px4 demo: ALIV3 closed loop vs the thesis</h1>"
+            f"<p>{summary['passed']} of {summary['rows']} rows pass. Estimation rows are means "
+            f"over {summary['seeds']} seeds. Generated PX4 files: "
+            + ", ".join(f"<a href='{esc(p)}'>{esc(p)}</a>" for p in
+                        summary.get("generated_px4_files", [])) + "</p>"
+            "<table><tr><th>quantity</th><th>thesis target</th><th>thesis result</th>"
+            "<th>ours, thesis-faithful estimators</th><th>ours</th><th>pass</th></tr>"
+            + "".join(rows) + "</table>" + "".join(sections) + "</body></html>\n")
