@@ -1,0 +1,114 @@
+"""Closed-loop speed: plant 1 kHz + sensors + estimators + controllers, per scenario.
+
+Run:  python benchmarks/bench_closed_loop.py [--quick]
+Target (issue: simulator): the full closed loop for one vehicle >= 20x faster than real time,
+printed for every built-in scenario; and in the same run the ratio against the same loop with
+the plant integrated step by step by scipy's solve_ivp (RK45 on the model's own compiled
+right-hand side, one call per 1 ms plant step, actuator hold rules applied between calls).
+
+Columns: real-time factor of the loop alone (messages dropped), and with the MCAP recording
+(``sim run`` writes one); the solve_ivp loop is timed on the first seconds of attitude-steps.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from tiltquad_px4.actuators import motor_speed_command, servo_angle_target, servo_hold
+from tiltquad_px4.dynamics import Plant, _rhs
+from tiltquad_px4.linear import linearize
+from tiltquad_px4.recording import Recorder
+from tiltquad_px4.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim import SimConfig, Simulation
+from tiltquad_px4.sim_run import SIM_CHANNELS
+from tiltquad_px4.vehicle import load_vehicle
+
+TARGET = 20.0
+
+
+class IvpPlant(Plant):
+    """The same plant, integrated by ``scipy.integrate.solve_ivp`` one step at a time."""
+
+    def step(self, pwm: np.ndarray, n: int = 1) -> None:
+        a = self.arrays
+        nm, ns = a.n_motors, a.n_servos
+        x = self.state
+        w_cmd = np.array([motor_speed_command(float(pwm[i]), a.motors[i]) for i in range(nm)])
+        hb = 13 + nm + ns
+        for j in range(ns):
+            x[hb + j] = servo_hold(float(pwm[nm + j]), x[hb + j], a.servos[j])
+        a_tgt = np.array([servo_angle_target(x[hb + j], a.servos[j]) for j in range(ns)])
+        dx = np.empty_like(x)
+
+        def f(_t: float, y: np.ndarray) -> np.ndarray:
+            _rhs(y, w_cmd, a_tgt, a.body, a.rotors, a.motors, a.servos, dx)
+            return dx.copy()
+
+        for _ in range(n):
+            v0, w0 = x[3:6].copy(), x[10:13].copy()
+            sol = solve_ivp(f, (0.0, self.dt), x, method="RK45", rtol=1e-8, atol=1e-10)
+            x[:] = sol.y[:, -1]
+            x[6:10] /= np.linalg.norm(x[6:10])
+            self._acc[0:3] = (x[3:6] - v0) / self.dt
+            self._acc[3:6] = (x[10:13] - w0) / self.dt
+            self.time += self.dt
+
+
+def run(vehicle, lin, scenario, record: bool, plant_cls=Plant, duration: float | None = None):
+    sc = scenario
+    if duration is not None:
+        from dataclasses import replace
+
+        sc = replace(sc, duration=duration)
+    sim = Simulation(vehicle, sc, SimConfig(), seed=0, linear_model=lin)
+    if plant_cls is not Plant:
+        sim.plant = plant_cls(vehicle, dt=sim.plant.dt)
+    if record:
+        with tempfile.TemporaryDirectory() as d, \
+                Recorder(Path(d) / "run.mcap", extra_channels=SIM_CHANNELS) as rec:
+            res = sim.run(rec.write)
+    else:
+        res = sim.run(None)
+    return res
+
+
+def main() -> int:
+    quick = "--quick" in sys.argv
+    v = load_vehicle("aliv3")
+    lin = linearize(v)
+    run(v, lin, load_scenario("altitude-step"), False, duration=0.5)   # warm-up (numba cache)
+    print(f"{'scenario':32s} {'sim s':>6s} {'loop x RT':>10s} {'+MCAP x RT':>11s}")
+    worst = np.inf
+    names = BUILTIN[:3] if quick else BUILTIN
+    for name in names:
+        sc = load_scenario(name)
+        r0 = run(v, lin, sc, False)
+        r1 = run(v, lin, sc, True)
+        worst = min(worst, r0.real_time_factor)
+        print(f"{name:32s} {sc.duration:6.0f} {r0.real_time_factor:10.1f} "
+              f"{r1.real_time_factor:11.1f}")
+    sc = load_scenario("attitude-steps")
+    dur = 1.0 if quick else 3.0
+    t0 = time.perf_counter()
+    ivp = run(v, lin, sc, False, plant_cls=IvpPlant, duration=dur)
+    ivp_wall = time.perf_counter() - t0
+    ours = run(v, lin, sc, False, duration=dur)
+    print(f"\nsolve_ivp loop (first {dur:g} s of attitude-steps): "
+          f"{ivp.real_time_factor:.2f}x real time ({ivp_wall:.1f} s wall)")
+    print(f"our loop, same {dur:g} s:                       {ours.real_time_factor:.1f}x real "
+          "time")
+    print(f"speed-up over solve_ivp stepping: {ours.real_time_factor / ivp.real_time_factor:.0f}x")
+    ok = worst >= TARGET
+    print(f"\nslowest scenario loop: {worst:.1f}x real time (target >= {TARGET:g}x): "
+          f"{'OK' if ok else 'BELOW TARGET'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
