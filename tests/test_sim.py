@@ -190,3 +190,11 @@ def test_cli_control_design_json(capsys):
     assert all(p[0] < 0 for p in rep["closed_loop_poles"])
     pm = [m["phase_margin_deg"] for m in rep["margins"]["per_actuator"].values()]
     assert min(x for x in pm if x is not None) > 45
+
+
+def test_vehicle_without_lateral_force_is_refused_by_the_lqr(roll_step, tmp_path, capsys):
+    veh = Path(__file__).resolve().parent / "data" / "quad_all_tilt_y.toml"
+    assert main(["sim", "run", str(roll_step), "--out", str(tmp_path), "--vehicle", str(veh),
+                 "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "position LQR" in err and "quad-all-tilt-y" in err

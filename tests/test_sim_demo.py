@@ -60,7 +60,7 @@ def test_rows_fail_on_missed_targets(results):
     bad = copy.deepcopy(results)
     bad["attitude-steps"]["steps"][0]["rise_time_s"] = 1.2           # roll rise >= 1 s
     bad["altitude-step"]["steps"][0]["settling_time_s"] = None       # never settled
-    bad["position-steps"]["steps"][1]["overshoot_pct"] = 3.0         # y overshoot
+    bad["position-steps"]["steps"][1]["overshoot_pct"] = 3.0         # y beyond the 2 % band
     bad["unfavourable-start"]["altitude_drop_m"] = 0.6               # > 0.5 m
     for s in (1, 2):                                                 # worse than table 4.3
         bad[f"estimation seed {s}"]["estimation_by_estimator"]["improved"]["altitude"][

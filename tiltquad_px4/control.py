@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
+from tiltquad_px4.errors import UserError
+
 #: sub-state indices into the 12-state vector
 ATTITUDE_STATES = (0, 1, 2, 6, 7, 8)
 ALTITUDE_STATES = (5, 11)
@@ -152,6 +154,15 @@ def design_lqr(A: np.ndarray, B: np.ndarray, weights: LqrWeights = THESIS_WITH_E
                                ("position", POSITION_STATES, weights.q_pos, weights.r_pos)):
         idx = list(states)
         As, Bs = A[np.ix_(idx, idx)], B[idx, :]
+        n = len(idx)
+        ctrb = np.hstack([np.linalg.matrix_power(As, k) @ Bs for k in range(n)])
+        rank = int(np.linalg.matrix_rank(ctrb, tol=1e-9 * max(1.0, float(np.abs(ctrb).max()))))
+        if rank < n:
+            names = " ".join(STATE_NAMES[i] for i in states)
+            raise UserError(
+                f"the {name} LQR needs every one of its states ({names}) controllable by the "
+                f"actuators at hover, but the controllability rank is {rank} < {n} (e.g. no "
+                "lateral force); use --controller cascade for this vehicle")
         Q, R = np.diag(np.asarray(q, dtype=float)), r * np.eye(m)
         K, _, poles = lqr(As, Bs, Q, R)
         subs.append(SubDesign(name, tuple(states), Q, R, K, poles))

@@ -196,8 +196,13 @@ class Simulation:
                                 + [s.pwm_min for s in v.servos], dtype=float)
         self.pwm_max = np.array([r.motor.pwm_max for r in v.rotors]
                                 + [s.pwm_max for s in v.servos], dtype=float)
-        self.design = design_lqr(self.lin.A, self.lin.B, config.weights)
-        self.lqr = LqrController(self.design, self.trim_pwm, self.pwm_min, self.pwm_max)
+        self.design = self.lqr = None
+        if config.controller == "lqr":
+            try:
+                self.design = design_lqr(self.lin.A, self.lin.B, config.weights)
+            except UserError as exc:
+                raise UserError(f"vehicle {vehicle.name}: {exc}") from None
+            self.lqr = LqrController(self.design, self.trim_pwm, self.pwm_min, self.pwm_max)
         if config.controller == "cascade" and mixer is None:
             raise UserError("controller: 'cascade' needs a mixer (normalised commands -> PWM)")
         self.mixer = mixer
@@ -249,11 +254,11 @@ class Simulation:
         u_alt = np.zeros_like(pwm)
         x_est = np.zeros(12)
         x_ref = np.zeros(12)
-        K = self.lqr.K
-        alt_idx = list(self.design.altitude.states)
-        K_alt = self.design.altitude.K
-        non_alt = [i for i in range(12) if i not in alt_idx]
-        K_rest = K[:, non_alt]
+        if self.lqr is not None:
+            alt_idx = list(self.design.altitude.states)
+            K_alt = self.design.altitude.K
+            non_alt = [i for i in range(12) if i not in alt_idx]
+            K_rest = self.lqr.K[:, non_alt]
 
         self._align(qf, ekf)
         truth = np.empty((n_tick, 19))

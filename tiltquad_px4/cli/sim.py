@@ -85,7 +85,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.controller == "cascade":
         from tiltquad_px4.sim_mixer import mixer_for
 
-        mixer = mixer_for(vehicle, args.mixer, args.aux_mixer)
+        mixer = mixer_for(args.vehicle, vehicle, args.mixer, args.aux_mixer)
     elif args.mixer or args.aux_mixer:
         raise UserError("--mixer/--aux-mixer: only used with --controller cascade")
     metrics = run_to_folder(vehicle, scenario, args.out, seed=args.seed, config=config,
