@@ -264,8 +264,9 @@ def table_markdown(rows: list[dict]) -> str:
     for r in rows:
         f = "" if r["ours_thesis_faithful"] is None else f"{_cell(r['ours_thesis_faithful'])} "\
             f"{r['unit']}"
+        ours = _cell(r["ours"]) + ("" if r["ours"] is None else f" {r['unit']}")
         out.append(f"| {r['quantity']} | {r['thesis_target']} | {r['thesis_result']} | {f} | "
-                   f"{_cell(r['ours'])} {r['unit']} | {'yes' if r['pass'] else 'NO'} |")
+                   f"{ours} | {'yes' if r['pass'] else 'NO'} |")
     return "\n".join(out)
 
 
@@ -279,7 +280,8 @@ def html_report(summary: dict, results: dict, out: Path) -> str:
         cls = "ok" if r["pass"] else "bad"
         rows.append(f"<tr class='{cls}'><td>{esc(r['quantity'])}</td>"
                     f"<td>{esc(r['thesis_target'])}</td><td>{esc(r['thesis_result'])}</td>"
-                    f"<td>{esc(f)}</td><td>{esc(_cell(r['ours']))} {esc(r['unit'])}</td>"
+                    f"<td>{esc(f)}</td><td>{esc(_cell(r['ours']))} "
+                    f"{'' if r['ours'] is None else esc(r['unit'])}</td>"
                     f"<td>{'yes' if r['pass'] else 'NO'}</td></tr>")
     sections = []
     for label, m in results.items():
