@@ -158,3 +158,23 @@ def test_same_seed_same_readings():
     a1 = Gyroscope(GYRO, np.random.default_rng(42)).sample(np.zeros((10, 3)))
     a2 = Gyroscope(GYRO, np.random.default_rng(42)).sample(np.zeros((10, 3)))
     np.testing.assert_array_equal(a1, a2)
+
+
+def test_suite_from_the_aliv3_file_reads_a_plant_at_rest():
+    from tiltquad_px4.dynamics import Plant
+    from tiltquad_px4.sensors import SensorSuite
+    from tiltquad_px4.vehicle import load_vehicle
+
+    v = load_vehicle("aliv3")
+    s = SensorSuite.from_vehicle(v, np.random.default_rng(0), home_altitude=100.0)
+    p = Plant(v)
+    p.reset(position=(0.0, 0.0, 0.0))
+    p.step(np.array([1000.0] * 4 + [1500.0] * 4), 5)          # motors off, on the ground
+    acc = np.mean([s.accelerometer.measure(p) for _ in range(2000)], axis=0)
+    np.testing.assert_allclose(acc, [0.0, 0.0, -v.gravity], atol=0.01)
+    assert s.accelerometer.rate == 1000.0 and s.magnetometer.rate == 100.0
+    assert s.barometer.rate == 20.0
+    np.testing.assert_allclose(np.mean([s.magnetometer.measure(p) for _ in range(500)], axis=0),
+                               v.sensors.magnetometer.field_ned, atol=1e-3)
+    assert np.mean([s.barometer.measure(p) for _ in range(500)]) == pytest.approx(100129.4,
+                                                                                  abs=1.0)
