@@ -284,8 +284,9 @@ def html_report(summary: dict, results: dict, out: Path) -> str:
                     f"{'' if r['ours'] is None else esc(r['unit'])}</td>"
                     f"<td>{'yes' if r['pass'] else 'NO'}</td></tr>")
     sections = []
-    for label, m in results.items():
-        if label.startswith("estimation seed"):
+    for label in [*BUILTIN, "mixer-in-the-loop"]:
+        m = results.get(label)
+        if m is None:
             continue
         folder = Path("scenarios") / label if label in BUILTIN else \
             Path("mixer-in-the-loop") / "attitude-steps"
