@@ -247,8 +247,9 @@ class Simulation:
         grad = self._pressure_gradient(h0)
         kf_thesis = ThesisAltitudeKf(n_alt * tick_dt, grad, z0=h0)
         baro_sigma_m = s.barometer.sigma / grad
+        # white noise of per-sample sigma at rate f has the density sigma / sqrt(f)
         kf_acc = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=s.accelerometer.sigma
-                                       / math.sqrt(v.sensors.accelerometer.bandwidth), h0=h0)
+                                       / math.sqrt(s.accelerometer.rate), h0=h0)
         # the controllers' view
         pwm = self.trim_pwm.copy()
         u_alt = np.zeros_like(pwm)
