@@ -320,6 +320,10 @@ class Recording(dict):
         Time of the last message read (NaN when there is none).
     schemas : dict
         Schema name of each topic.
+    all_metadata : dict
+        Every MCAP metadata record: name -> key -> value.
+    channel_metadata : dict
+        Metadata of each channel: topic -> key -> value.
     inventory : dict
         Every channel with messages (any encoding): topic -> [count, first log_time ns,
         last log_time ns, message encoding].
@@ -334,6 +338,8 @@ class Recording(dict):
         self.end_time_s = math.nan
         self.schemas: dict[str, str] = {}
         self.inventory: dict[str, list] = {}
+        self.all_metadata: dict[str, dict[str, str]] = {}
+        self.channel_metadata: dict[str, dict[str, str]] = {}
 
 
 def _columns(messages: list[dict[str, Any]], times: list[int]) -> dict[str, np.ndarray]:
@@ -417,6 +423,8 @@ def read_recording(path: str | Path, topics: list[str] | None = None) -> Recordi
                 schemas[r.id] = r
             elif isinstance(r, McapChannel):
                 channels[r.id] = r
+                if r.metadata:
+                    rec.channel_metadata[r.topic] = dict(r.metadata)
             elif isinstance(r, Message):
                 ch = channels.get(r.channel_id)
                 if ch is None:
@@ -442,8 +450,10 @@ def read_recording(path: str | Path, topics: list[str] | None = None) -> Recordi
                     return
                 msgs.setdefault(r.channel_id, []).append(m)
                 times.setdefault(r.channel_id, []).append(r.log_time)
-            elif isinstance(r, Metadata) and r.name == METADATA_NAME:
-                rec.metadata.update(r.metadata)
+            elif isinstance(r, Metadata):
+                rec.all_metadata.setdefault(r.name, {}).update(r.metadata)
+                if r.name == METADATA_NAME:
+                    rec.metadata.update(r.metadata)
 
         reader = StreamReader(fh, emit_chunks=True, record_size_limit=1 << 30)
         footer = data_end = False

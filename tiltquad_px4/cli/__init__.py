@@ -17,6 +17,7 @@ from tiltquad_px4.errors import UserError
 GROUPS = [
     "model",
     "mixer",
+    "log",
 ]
 
 

@@ -3,11 +3,13 @@ flight-log model; other MCAP files (e.g. ROS 2 bags) give their channel inventor
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from tiltquad_px4.logs.export import EXPORT_METADATA, LOG_PREFIX, field_name
 from tiltquad_px4.logs.model import TILTQUAD_OUTPUT_NAMES, FlightLog, OutputChannel, TopicInfo
 from tiltquad_px4.recording import SCHEMA_PREFIX, read_recording
 
@@ -16,6 +18,8 @@ def read_mcap(path: Path) -> FlightLog:
     """Read an MCAP file (raises UserError for empty / non-MCAP files)."""
     rec = read_recording(path)
     log = FlightLog(path=path, format="mcap")
+    if EXPORT_METADATA in rec.all_metadata:
+        return _from_export(rec, log)
     ours = bool(rec.metadata) or any(s.startswith(SCHEMA_PREFIX) for s in rec.schemas.values())
     inv = rec.inventory
     if inv:
@@ -104,4 +108,46 @@ def read_mcap(path: Path) -> FlightLog:
         log.add("hil_controls", t("/px4/actuator_controls"), c,
                 tuple(f"controls[{i}]" for i in range(c.shape[1])), "normalised",
                 "/px4/actuator_controls controls")
+    return log
+
+
+def _from_export(rec, log: FlightLog) -> FlightLog:
+    """Rebuild a log exported by ``log export --to mcap`` from its ``/log/*`` channels."""
+    meta = rec.all_metadata[EXPORT_METADATA]
+    offset = float(meta.get("time_offset_s", "0"))
+    log.software = meta.get("software", "")
+    log.vehicle_type = meta.get("vehicle_type", "")
+    log.airframe = meta.get("airframe", "")
+    log.tiltquad = meta.get("tiltquad") == "1"
+    log.duration_s = float(meta.get("duration_s", "nan"))
+    log.parameters = json.loads(meta.get("parameters", "{}"))
+    log.messages = [tuple(m) for m in json.loads(meta.get("messages", "[]"))]
+    log.mode_names = {float(k): v for k, v in json.loads(meta.get("mode_names", "{}")).items()}
+    log.outputs = [OutputChannel(*o) for o in json.loads(meta.get("outputs", "[]"))]
+    integ = json.loads(meta.get("integrity", "{}"))
+    for note in integ.get("notes", []):
+        log.integrity.notes.append(note)
+    log.integrity.truncated = bool(integ.get("truncated"))
+    log.integrity.corrupt = bool(integ.get("corrupt"))
+    if integ.get("good_until_s") is not None:
+        log.integrity.good_until_s = float(integ["good_until_s"])
+    for p in rec.problems:
+        if "not closed" in p:
+            log.integrity.flag(p, t_s=rec.end_time_s + offset, truncated=True)
+    log.topics = [TopicInfo(k, v[0], (v[0] - 1) / ((v[2] - v[1]) / 1e9) if v[2] > v[1]
+                            else math.nan, v[1] / 1e9 + offset, v[2] / 1e9 + offset)
+                  for k, v in sorted(rec.inventory.items())]
+    for topic, d in rec.items():
+        if not topic.startswith(LOG_PREFIX):
+            continue
+        name = topic[len(LOG_PREFIX):]
+        cmeta = rec.channel_metadata.get(topic, {})
+        columns = tuple(json.loads(cmeta.get("columns", "[]")))
+        if not columns:
+            columns = tuple(k for k in d if k != "t")
+        vals = np.column_stack([d[field_name(c)].astype(float) for c in columns])
+        if len(columns) == 1:
+            vals = vals[:, 0]
+        log.add(name, d["t"] + offset, vals, columns, cmeta.get("unit", ""),
+                cmeta.get("source", topic))
     return log

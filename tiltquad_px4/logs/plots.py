@@ -55,16 +55,35 @@ def envelope(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS) -> tuple[np.ndar
     return tt, yy
 
 
-def _style(ax, ylabel: str, xlabel: str | None = None) -> None:
-    from matplotlib.ticker import MaxNLocator
+def _style(ax, ylabel: str, xlabel: str | None = None, xticks: bool = True,
+           nx: int = 6, ny: int = 3) -> None:
+    """Labels, few ticks (tick objects dominate matplotlib's drawing time), light grid.
+
+    Axes without ``xticks`` get no x tick objects at all (panels above a shared time axis).
+    """
+    from matplotlib.ticker import MaxNLocator, NullLocator
 
     ax.set_ylabel(ylabel, fontsize=8)
     if xlabel:
         ax.set_xlabel(xlabel, fontsize=8)
-    ax.xaxis.set_major_locator(MaxNLocator(6))
-    ax.yaxis.set_major_locator(MaxNLocator(4))
+    ax.xaxis.set_major_locator(MaxNLocator(nx) if xticks else NullLocator())
+    ax.yaxis.set_major_locator(MaxNLocator(ny))
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_minor_locator(NullLocator())
     ax.tick_params(labelsize=7, length=2)
     ax.grid(True, lw=0.3, alpha=0.5)
+
+
+def _stack(fig, n: int, ratios: list[float] | None = None) -> list:
+    """``n`` panels above each other sharing a time range, without shared tick machinery."""
+    axs = fig.subplots(n, 1, gridspec_kw={"height_ratios": ratios} if ratios else None)
+    return list(np.atleast_1d(axs))
+
+
+def _align_x(axs, lo: float, hi: float) -> None:
+    if math.isfinite(lo) and math.isfinite(hi) and hi > lo:
+        for ax in axs:
+            ax.set_xlim(lo, hi)
 
 
 def _shade(ax, intervals, color="#2ca02c", alpha=0.08) -> None:
@@ -78,13 +97,15 @@ def tracking_figure(series: dict[str, Any], columns: tuple[str, ...], labels: tu
     """Setpoint vs estimate per axis (optionally with a segmentation strip on top)."""
     n = len(columns)
     rows = n + (1 if segments is not None else 0)
-    ratios = ([0.35] if segments is not None else []) + [1.0] * n
-    fig = _figure(9.0, 1.5 * n + (0.5 if segments is not None else 0) + 0.4)
-    axs = fig.subplots(rows, 1, sharex=True, gridspec_kw={"height_ratios": ratios})
-    axs = list(np.atleast_1d(axs))
+    ratios = ([0.45] if segments is not None else []) + [1.0] * n
+    fig = _figure(9.0, 1.5 * n + (0.6 if segments is not None else 0) + 0.4)
+    axs = _stack(fig, rows, ratios)
+    t, est, spt, sp = series["t"], series["est"], series["sp_t"], series["sp"]
+    span = (min(t[0], spt[0]) if t.size and spt.size else math.nan,
+            max(t[-1], spt[-1]) if t.size and spt.size else math.nan)
+    _align_x(axs, *span)
     if segments is not None:
         segment_strip(axs.pop(0), segments)
-    t, est, spt, sp = series["t"], series["est"], series["sp_t"], series["sp"]
     for k, (ax, lab) in enumerate(zip(axs, labels, strict=True)):
         ye = est[:, k] * unit_scale
         ys = sp[:, k] * unit_scale
@@ -98,10 +119,10 @@ def tracking_figure(series: dict[str, Any], columns: tuple[str, ...], labels: tu
         ax.plot(te, ye, lw=0.8, color=_COLORS[0], label="estimate")
         ax.step(spt, ys, where="post", lw=0.8, color=_COLORS[1], label="setpoint")
         _shade(ax, window)
-        _style(ax, f"{lab} [{unit}]")
+        last = k == n - 1
+        _style(ax, f"{lab} [{unit}]", "time [s]" if last else None, xticks=last)
     axs[0].legend(fontsize=7, loc="upper right", ncol=2, frameon=False)
-    _style(axs[-1], axs[-1].get_ylabel(), "time [s]")
-    fig.subplots_adjust(left=0.08, right=0.99, top=0.97, bottom=0.12 if rows < 3 else 0.07,
+    fig.subplots_adjust(left=0.08, right=0.99, top=0.97, bottom=0.16 if rows < 3 else 0.09,
                         hspace=0.12)
     return _png(fig)
 
@@ -112,13 +133,17 @@ def segment_strip(ax, segments: dict) -> None:
         ax.broken_barh([(a, b - a)], (0.55, 0.4), color="#d62728", alpha=0.6)
     for a, b in segments.get("in_air", []):
         ax.broken_barh([(a, b - a)], (0.05, 0.4), color="#1f77b4", alpha=0.6)
-    for k, md in enumerate(segments.get("modes", [])):
-        ax.axvline(md["start_s"], color="k", lw=0.5)
-        ax.text(md["start_s"], 1.02 if k % 2 == 0 else 1.45, md["mode"], fontsize=6,
-                va="bottom", transform=ax.get_xaxis_transform(), clip_on=True)
-    ax.set_ylim(0, 1)
-    ax.set_yticks([0.25, 0.75])
-    ax.set_yticklabels(["in air", "armed"], fontsize=6)
+    lo, hi = ax.get_xlim()
+    for md in segments.get("modes", []):
+        x = max(md["start_s"], lo)
+        ax.axvline(x, color="k", lw=0.5)
+        ax.text(x, 1.25, " " + md["mode"], fontsize=6, va="center", clip_on=True)
+    from matplotlib.ticker import NullLocator
+
+    ax.set_ylim(0, 1.5)
+    ax.xaxis.set_major_locator(NullLocator())
+    ax.set_yticks([0.25, 0.75, 1.25])
+    ax.set_yticklabels(["in air", "armed", "mode"], fontsize=6)
     ax.tick_params(labelsize=6, length=0)
 
 
@@ -126,17 +151,19 @@ def outputs_figure(series: dict[str, Any], window, groups: list[tuple[str, list[
     """PWM of every output channel, one panel per group (e.g. motors, servos)."""
     t, v, names = series["t"], series["v"], series["names"]
     fig = _figure(9.0, 1.7 * len(groups) + 0.4)
-    axs = list(np.atleast_1d(fig.subplots(len(groups), 1, sharex=True)))
-    for ax, (title, idx) in zip(axs, groups, strict=True):
+    axs = _stack(fig, len(groups))
+    if t.size:
+        _align_x(axs, float(t[0]), float(t[-1]))
+    for g, (ax, (title, idx)) in enumerate(zip(axs, groups, strict=True)):
         for j, i in enumerate(idx):
             tt, yy = envelope(t, v[:, i])
             ax.plot(tt, yy, lw=0.7, color=_COLORS[j % len(_COLORS)], label=names[i])
         _shade(ax, window)
-        _style(ax, f"{title} [us]")
+        last = g == len(groups) - 1
+        _style(ax, f"{title} [us]", "time [s]" if last else None, xticks=last)
         ax.legend(fontsize=6, loc="upper right", ncol=min(8, len(idx)), frameon=False)
-    _style(axs[-1], axs[-1].get_ylabel(), "time [s]")
-    fig.subplots_adjust(left=0.08, right=0.99, top=0.97, bottom=0.14 if len(groups) < 2
-                        else 0.09, hspace=0.12)
+    fig.subplots_adjust(left=0.08, right=0.99, top=0.97, bottom=0.22 if len(groups) < 2
+                        else 0.12, hspace=0.12)
     return _png(fig)
 
 
@@ -148,8 +175,13 @@ def spectrum_figure(psds: list[tuple[str, dict[str, Any]]]) -> str:
         f, p = d["f"], d["p"]
         for k, lab in enumerate(("x", "y", "z")):
             ax.semilogy(f[1:], np.maximum(p[1:, k], 1e-20), lw=0.7, color=_COLORS[k], label=lab)
-        _style(ax, f"{name} PSD [({d['unit']})²/Hz]", "frequency [Hz]")
-        ax.yaxis.set_major_locator(__import__("matplotlib").ticker.LogLocator(numticks=4))
+        _style(ax, f"{name} PSD [({d['unit']})²/Hz]", "frequency [Hz]", nx=5)
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
+
+        ax.yaxis.set_major_locator(LogLocator(numticks=4))
+        ax.yaxis.set_minor_locator(NullLocator())
+        # plain "1e-03" labels: the default formatter goes through mathtext (slow)
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:.0e}"))
         ax.legend(fontsize=7, frameon=False, ncol=3)
     fig.subplots_adjust(left=0.08, right=0.99, top=0.95, bottom=0.2, wspace=0.25)
     return _png(fig)
@@ -174,7 +206,7 @@ def steps_figure(t: np.ndarray, y: np.ndarray, steps: list[dict[str, Any]],
         ax.plot(t[w] - t0, yy, lw=0.8, color=_COLORS[0])
         ax.step([-0.5, 0.0, t1 - t0], [st["initial"], st["reference"], st["reference"]],
                 where="post", lw=0.8, color=_COLORS[1])
-        _style(ax, f"{st['signal']} [deg]", "time from step [s]")
+        _style(ax, f"{st['signal']} [deg]", "time from step [s]", nx=4)
     for ax in axs[len(shown):]:
         ax.set_visible(False)
     fig.subplots_adjust(left=0.08, right=0.99, top=0.95, bottom=0.18 if nrow == 1 else 0.1,

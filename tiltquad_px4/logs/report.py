@@ -96,9 +96,65 @@ def _output_groups(log: FlightLog) -> list[tuple[str, list[int]]]:
     return [("outputs", list(range(len(names))))]
 
 
-def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
-    """The HTML text of one log's report (one section per analysis)."""
+def render_figures(jobs: list[tuple[str, tuple, dict]], parallel: bool = False) -> list[str]:
+    """Run plot jobs ``(function name in plots, args, kwargs)``; base64 PNGs in job order.
+
+    With ``parallel`` every second job is drawn in a forked child process while this process
+    draws the others (matplotlib is single-threaded; this uses both cores).
+    """
     from tiltquad_px4.logs import plots as pl
+
+    def run(sel: list[tuple[str, tuple, dict]]) -> list[str]:
+        return [getattr(pl, name)(*args, **kw) for name, args, kw in sel]
+
+    if not parallel or len(jobs) < 2:
+        return run(jobs)
+    import multiprocessing as mp
+
+    try:
+        ctx = mp.get_context("fork")
+    except ValueError:  # no fork on this platform
+        return run(jobs)
+    if mp.current_process().daemon:
+        return run(jobs)
+    mine, theirs = jobs[0::2], jobs[1::2]     # alternate: callers sort by cost
+    recv, send = ctx.Pipe(duplex=False)
+
+    def child() -> None:
+        try:
+            send.send(("ok", run(theirs)))
+        except BaseException as exc:  # report back, never hang the parent
+            send.send(("error", repr(exc)))
+        finally:
+            send.close()
+
+    proc = ctx.Process(target=child, daemon=True)
+    proc.start()
+    send.close()
+    try:
+        first = run(mine)
+        status, payload = recv.recv()
+    finally:
+        proc.join()
+    other = payload if status == "ok" else run(theirs)
+    out: list[str] = []
+    for i in range(len(jobs)):
+        out.append(first[i // 2] if i % 2 == 0 else other[i // 2])
+    return out
+
+
+def render_report(log: FlightLog, an: Analysis, plots: bool = True,
+                  parallel: bool = False) -> str:
+    """The HTML text of one log's report (one section per analysis)."""
+    jobs: list[tuple[str, tuple, dict]] = []
+
+    class _Plot:
+        """Placeholder replaced by the rendered figure once all jobs have run."""
+
+        def __init__(self, name: str, alt: str, *args: Any, **kw: Any) -> None:
+            self.index = len(jobs)
+            self.alt = alt
+            jobs.append((name, args, kw))
 
     m = an.metrics
     s = an.series
@@ -130,10 +186,9 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                             [[ax, d["rmse_deg"], d["max_abs_error_deg"], d["mean_abs_error_deg"],
                               d["lag_s"], d["samples"]] for ax, d in m["attitude"].items()]))
         if plots:
-            parts.append(_img(pl.tracking_figure(s["attitude"], AXES, AXES, 180 / math.pi,
-                                                 "deg", an.window, segments=seg,
-                                                 angle_wrap=(False, False, True)),
-                              "attitude tracking"))
+            parts.append(_Plot("tracking_figure", "attitude tracking", s["attitude"], AXES,
+                               AXES, 180 / math.pi, "deg", an.window, segments=seg,
+                               angle_wrap=(False, False, True)))
     else:
         parts.append("<p class='muted'>No attitude and attitude setpoint in this log.</p>")
     parts.append("<h2>3. Step responses</h2>")
@@ -145,7 +200,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                               d["steady_state_error"]] for d in m["steps"]]))
         if plots:
             e = log.signals["attitude"]
-            parts.append(_img(pl.steps_figure(e.t, e.values, m["steps"], AXES), "steps"))
+            parts.append(_Plot("steps_figure", "steps", e.t, e.values, m["steps"], AXES))
     else:
         parts.append("<p class='muted'>No step found in the attitude setpoints "
                      "(steps of at least 3 deg roll/pitch or 10 deg yaw, held 0.5 s).</p>")
@@ -157,10 +212,9 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                               d["mean_abs_error_deg_s"], d["lag_s"], d["samples"]]
                              for ax, d in m["rates"].items()]))
         if plots:
-            parts.append(_img(pl.tracking_figure(s["rates"], ("p", "q", "r"),
-                                                 ("roll rate", "pitch rate", "yaw rate"),
-                                                 180 / math.pi, "deg/s", an.window),
-                              "rate tracking"))
+            parts.append(_Plot("tracking_figure", "rate tracking", s["rates"], ("p", "q", "r"),
+                               ("roll rate", "pitch rate", "yaw rate"), 180 / math.pi,
+                               "deg/s", an.window))
     else:
         parts.append("<p class='muted'>No angular rates and rate setpoints in this log.</p>")
     parts.append("<h2>5. Actuator outputs</h2>")
@@ -181,8 +235,8 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                                 [[" - ".join(d["pair"]), d["mean_difference_us"],
                                   d["relative_pct"]] for d in m["imbalance"]]))
         if plots:
-            parts.append(_img(pl.outputs_figure(s["outputs"], an.window, _output_groups(log)),
-                              "actuator outputs"))
+            parts.append(_Plot("outputs_figure", "actuator outputs", s["outputs"], an.window,
+                               _output_groups(log)))
     else:
         parts.append("<p class='muted'>No actuator outputs in this log.</p>")
     parts.append("<h2>6. Which actuators carry each axis</h2>")
@@ -211,7 +265,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                 rows.append([f"{n} {ax}", d["sample_rate_hz"], p["peak_hz"], p["rms"], d["unit"]])
         parts.append(_table(["sensor", "rate [Hz]", "peak above 2 Hz [Hz]", "RMS", "unit"], rows))
         if plots and psds:
-            parts.append(_img(pl.spectrum_figure(psds), "vibration spectrum"))
+            parts.append(_Plot("spectrum_figure", "vibration spectrum", psds))
     else:
         parts.append("<p class='muted'>No gyro/accelerometer data.</p>")
     parts.append("<h2>8. Logged messages</h2>")
@@ -230,11 +284,19 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                                                 sorted(log.parameters.items())], left=1) +
                      "</details>")
     parts.append("<p class='muted'>Generated by tiltquad-px4 log report.</p></body></html>")
-    return "".join(parts)
+    # the heavy figures first, split over both processes
+    order = sorted(range(len(jobs)), key=lambda i: -_JOB_COST.get(jobs[i][0], 1))
+    pngs = render_figures([jobs[i] for i in order], parallel=parallel)
+    by_job = dict(zip(order, pngs, strict=True))
+    return "".join(_img(by_job[p.index], p.alt) if isinstance(p, _Plot) else p for p in parts)
+
+
+#: relative drawing cost of each figure kind (to balance the two processes)
+_JOB_COST = {"tracking_figure": 3, "steps_figure": 3, "spectrum_figure": 2, "outputs_figure": 2}
 
 
 def report_one(path: Path, out_dir: Path, plots: bool = True,
-               tiltquad: bool | None = None) -> dict[str, Any]:
+               tiltquad: bool | None = None, parallel: bool = False) -> dict[str, Any]:
     """Read, analyse and write ``out_dir/report.html`` and ``out_dir/metrics.json``.
 
     Returns the metrics (JSON-ready). Raises UserError for unreadable logs.
@@ -248,7 +310,8 @@ def report_one(path: Path, out_dir: Path, plots: bool = True,
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics = jsonable(an.metrics)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    (out_dir / "report.html").write_text(render_report(log, an, plots=plots), encoding="utf-8")
+    text = render_report(log, an, plots=plots, parallel=parallel)
+    (out_dir / "report.html").write_text(text, encoding="utf-8")
     return metrics
 
 

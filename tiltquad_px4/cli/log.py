@@ -1,0 +1,370 @@
+"""``tiltquad-px4 log``: flight-log info, reports, comparison and export."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tiltquad_px4.errors import UserError
+
+LOG_SUFFIXES = (".ulg", ".tlog", ".mcap")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``log`` command group."""
+    p = subparsers.add_parser("log", help="flight-log tools (PX4 ULog, MAVLink tlog, MCAP)",
+                              description="Flight-log tools: info, report, compare, export.")
+    sub = p.add_subparsers(dest="log_command", metavar="SUBCOMMAND")
+    sub.required = True
+
+    q = sub.add_parser("info", help="format, software, vehicle, duration, topics",
+                       description="Show a log's format, software version, vehicle type, "
+                                   "duration, integrity and topics/messages with counts and "
+                                   "rates.")
+    q.add_argument("file", type=Path, metavar="FILE")
+    q.add_argument("--json", action="store_true", help="print JSON instead of text")
+    q.set_defaults(func=cmd_info)
+
+    r = sub.add_parser("report", help="HTML report and metrics.json per log",
+                       description="Analyse logs and write DIR/report.html (self-contained) and "
+                                   "DIR/metrics.json; several files or a folder give one "
+                                   "sub-folder per log plus DIR/index.html comparing them.")
+    r.add_argument("files", type=Path, nargs="+", metavar="FILE",
+                   help="log files (.ulg, .tlog, .mcap) or folders holding them")
+    r.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    r.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="worker processes for batches (default: number of cores, at most 2 "
+                        "per core pair)")
+    r.add_argument("--no-plots", action="store_true", help="tables only (faster)")
+    naming = r.add_mutually_exclusive_group()
+    naming.add_argument("--tiltquad", dest="tiltquad", action="store_true", default=None,
+                        help="name outputs motor1-4, phi2, phi4, theta2, theta4 regardless of "
+                             "the airframe")
+    naming.add_argument("--generic", dest="tiltquad", action="store_false",
+                        help="never use the tilt-quad output names")
+    r.set_defaults(func=cmd_report)
+
+    c = sub.add_parser("compare", help="compare two logs (e.g. simulation against flight)",
+                       description="Print the metrics of two logs side by side with their "
+                                   "differences.")
+    c.add_argument("a", type=Path, metavar="A")
+    c.add_argument("b", type=Path, metavar="B")
+    c.add_argument("--json", type=Path, metavar="FILE", help="also write the comparison as JSON")
+    c.set_defaults(func=cmd_compare)
+
+    e = sub.add_parser("export", help="convert a log to MCAP or CSV",
+                       description="Export a log to MCAP (JSON channels with JSON schemas that "
+                                   "Foxglove plots) or to CSV files, one per signal.")
+    e.add_argument("file", type=Path, metavar="FILE")
+    e.add_argument("--to", choices=("mcap", "csv"), required=True, help="output format")
+    e.add_argument("--out", type=Path, metavar="PATH",
+                   help="output file (mcap) or folder (csv); default next to FILE")
+    e.set_defaults(func=cmd_export)
+
+
+# -- helpers ---------------------------------------------------------------------------------
+def _fmt(v: Any, width: int = 0) -> str:
+    if v is None:
+        s = "-"
+    elif isinstance(v, float):
+        s = "-" if not math.isfinite(v) else (f"{v:.3g}" if abs(v) < 1e4 else f"{v:.0f}")
+    else:
+        s = str(v)
+    return s.rjust(width) if width else s
+
+
+def _table(head: list[str], rows: list[list[Any]], left: int = 1) -> str:
+    cells = [head] + [[_fmt(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(head))]
+    lines = []
+    for j, r in enumerate(cells):
+        lines.append("  ".join(c.ljust(w) if i < left else c.rjust(w)
+                               for i, (c, w) in enumerate(zip(r, widths, strict=True))))
+        if j == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def expand_inputs(paths: list[Path]) -> list[Path]:
+    """Files as given, folders expanded to the logs they hold (sorted, recursive)."""
+    out: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            found = sorted(q for q in p.rglob("*") if q.suffix.lower() in LOG_SUFFIXES
+                           and q.is_file())
+            if not found:
+                raise UserError(f"{p}: folder holds no .ulg, .tlog or .mcap file")
+            out.extend(found)
+        else:
+            out.append(p)
+    return out
+
+
+def _warn_integrity(path: Path, m: dict[str, Any]) -> None:
+    integ = m["integrity"]
+    if not integ["ok"]:
+        what = " and ".join(w for w, f in (("truncated", integ["truncated"]),
+                                           ("corrupt", integ["corrupt"])) if f)
+        until = integ["good_until_s"]
+        print(f"warning: {path}: {what}" + (f"; good data ends at {until:.3f} s" if until
+                                             is not None else ""), file=sys.stderr)
+        for n in integ["notes"]:
+            print(f"  - {n}", file=sys.stderr)
+    for miss in m.get("missing", []):
+        print(f"note: {path}: not analysed: {miss}", file=sys.stderr)
+
+
+# -- info ------------------------------------------------------------------------------------
+def cmd_info(args: argparse.Namespace) -> int:
+    """``log info FILE``."""
+    from tiltquad_px4.logs import load_log
+
+    log = load_log(args.file)
+    info = {
+        "file": str(log.path), "format": log.format, "software": log.software,
+        "vehicle_type": log.vehicle_type, "airframe": log.airframe,
+        "duration_s": log.duration_s,
+        "integrity": {"ok": log.integrity.ok, "truncated": log.integrity.truncated,
+                      "corrupt": log.integrity.corrupt,
+                      "good_until_s": None if math.isnan(log.integrity.good_until_s)
+                      else log.integrity.good_until_s, "notes": log.integrity.notes},
+        "signals": {k: {"samples": len(s), "columns": list(s.columns), "unit": s.unit,
+                        "source": s.source} for k, s in log.signals.items()},
+        "topics": [{"name": t.name, "count": t.count,
+                    "rate_hz": None if math.isnan(t.rate_hz) else t.rate_hz}
+                   for t in log.topics],
+        "parameters": len(log.parameters), "messages": len(log.messages),
+    }
+    if args.json:
+        from tiltquad_px4.logs.report import jsonable
+
+        print(json.dumps(jsonable(info), indent=1))
+        return 0
+    print(f"file:         {log.path}")
+    print(f"format:       {log.format}")
+    print(f"software:     {log.software or '-'}")
+    print(f"vehicle type: {log.vehicle_type or '-'}")
+    print(f"airframe:     {log.airframe or '-'}")
+    print(f"duration:     {log.duration_s:.3f} s")
+    status = "ok" if log.integrity.ok else " and ".join(
+        w for w, f in (("TRUNCATED", log.integrity.truncated),
+                       ("CORRUPT", log.integrity.corrupt)) if f)
+    if not log.integrity.ok and not math.isnan(log.integrity.good_until_s):
+        status += f" (good data ends at {log.integrity.good_until_s:.3f} s)"
+    print(f"integrity:    {status}")
+    for n in log.integrity.notes:
+        print(f"  - {n}")
+    print(f"parameters:   {len(log.parameters)}; logged messages: {len(log.messages)}")
+    print()
+    print(_table(["topic / message", "count", "rate [Hz]"],
+                 [[t.name, t.count, t.rate_hz] for t in log.topics]))
+    return 0
+
+
+# -- report ----------------------------------------------------------------------------------
+def _report_worker(job: tuple[str, str, bool, bool | None, bool]) -> tuple[str, Any, str | None,
+                                                                           float]:
+    """Process-pool worker: one log's report; user errors come back as text."""
+    from tiltquad_px4.logs.report import report_one
+
+    path, out, plots, tiltquad, parallel = job
+    t0 = time.perf_counter()
+    try:
+        m = report_one(Path(path), Path(out), plots=plots, tiltquad=tiltquad, parallel=parallel)
+        return path, m, None, time.perf_counter() - t0
+    except UserError as exc:
+        return path, None, str(exc), time.perf_counter() - t0
+    except Exception as exc:  # a bug on one file must not stop a batch
+        return path, None, f"{path}: internal error {type(exc).__name__}: {exc}", \
+            time.perf_counter() - t0
+
+
+def _unique_names(paths: list[Path]) -> list[str]:
+    names: list[str] = []
+    seen: dict[str, int] = {}
+    for p in paths:
+        base = p.stem + p.suffix.replace(".", "_")
+        k = seen.get(base, 0)
+        seen[base] = k + 1
+        names.append(base if k == 0 else f"{base}-{k + 1}")
+    return names
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """``log report FILE... --out DIR``."""
+    from tiltquad_px4.logs.report import jsonable, render_index, summary_row
+
+    files = expand_inputs(args.files)
+    out: Path = args.out
+    single = len(files) == 1 and not args.files[0].is_dir()
+    plots = not args.no_plots
+    if single:
+        job = (str(files[0]), str(out), plots, args.tiltquad, (os.cpu_count() or 1) >= 2)
+        print(f"[1/1] {files[0]} ...", file=sys.stderr, flush=True)
+        path, m, err, dt = _report_worker(job)
+        if err is not None:
+            raise UserError(err)
+        _warn_integrity(files[0], m)
+        print(f"[1/1] {files[0]} done in {dt:.2f} s -> {out / 'report.html'}", file=sys.stderr)
+        print(_summary([summary_row(files[0].name, m)]))
+        return 0
+    names = _unique_names(files)
+    jobs = [(str(f), str(out / n), plots, args.tiltquad, False)
+            for f, n in zip(files, names, strict=True)]
+    n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
+    if n_jobs < 1:
+        raise UserError(f"--jobs {args.jobs}: must be at least 1")
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, tuple[Any, str | None]] = {}
+    done = 0
+    if n_jobs == 1 or len(jobs) == 1:
+        iterator = map(_report_worker, jobs)
+        pool = None
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        try:
+            ctx = mp.get_context("fork")
+        except ValueError:
+            ctx = mp.get_context()
+        pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
+        futures = [pool.submit(_report_worker, j) for j in jobs]
+        iterator = (f.result() for f in as_completed(futures))
+    try:
+        for path, m, err, dt in iterator:
+            done += 1
+            results[path] = (m, err)
+            if err is None:
+                print(f"[{done}/{len(jobs)}] {path} ok ({dt:.2f} s)", file=sys.stderr,
+                      flush=True)
+                _warn_integrity(Path(path), m)
+            else:
+                print(f"[{done}/{len(jobs)}] {path} FAILED: {err}", file=sys.stderr,
+                      flush=True)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    rows, links, entries = [], {}, []
+    for f, n in zip(files, names, strict=True):
+        m, err = results[str(f)]
+        rows.append(summary_row(n, m, err))
+        if err is None:
+            links[n] = f"{n}/report.html"
+        entries.append({"file": str(f), "name": n, "report": f"{n}/report.html" if err is None
+                        else None, "error": err, "metrics": m})
+    (out / "index.html").write_text(render_index(rows, links), encoding="utf-8")
+    (out / "metrics.json").write_text(json.dumps(jsonable({"logs": entries}), indent=1))
+    print(_summary(rows))
+    failed = [r for r in rows if r.get("error")]
+    print(f"{len(rows) - len(failed)} of {len(rows)} logs reported -> {out / 'index.html'}",
+          file=sys.stderr)
+    if failed:
+        for r in failed:
+            print(f"tiltquad-px4: error: {r['error']}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _summary(rows: list[dict[str, Any]]) -> str:
+    head = ["log", "format", "duration [s]", "roll RMSE [deg]", "pitch RMSE [deg]",
+            "yaw RMSE [deg]", "outputs", "max sat.", "steps", "status"]
+    body = []
+    for r in rows:
+        if r.get("error"):
+            body.append([r["log"], "-", "-", "-", "-", "-", "-", "-", "-", "FAILED"])
+        else:
+            body.append([r["log"], r["format"], r["duration_s"], r["roll_rmse_deg"],
+                         r["pitch_rmse_deg"], r["yaw_rmse_deg"], r["outputs"],
+                         r["max_saturation"], r["steps"], r["status"]])
+    return _table(head, body)
+
+
+# -- compare ---------------------------------------------------------------------------------
+def compare_metrics(ma: dict[str, Any], mb: dict[str, Any]) -> list[dict[str, Any]]:
+    """Rows ``{metric, a, b, difference}`` for every metric both logs have."""
+    rows: list[dict[str, Any]] = []
+
+    def add(name: str, a: Any, b: Any) -> None:
+        if a is None and b is None:
+            return
+        diff = b - a if isinstance(a, (int, float)) and isinstance(b, (int, float)) else None
+        rows.append({"metric": name, "a": a, "b": b, "difference": diff})
+
+    add("duration_s", ma["duration_s"], mb["duration_s"])
+    for grp, keys in (("attitude", ("rmse_deg", "max_abs_error_deg", "lag_s")),
+                      ("rates", ("rmse_deg_s", "max_abs_error_deg_s", "lag_s"))):
+        for ax in ("roll", "pitch", "yaw"):
+            da, db = (ma.get(grp) or {}).get(ax) or {}, (mb.get(grp) or {}).get(ax) or {}
+            for k in keys:
+                add(f"{grp}.{ax}.{k}", da.get(k), db.get(k))
+    for ax in ("roll", "pitch", "yaw"):
+        for k in ("rise_time_s", "settling_time_s", "overshoot_pct"):
+            va = [s[k] for s in ma.get("steps", []) if s["signal"] == ax and s[k] is not None]
+            vb = [s[k] for s in mb.get("steps", []) if s["signal"] == ax and s[k] is not None]
+            if va or vb:
+                add(f"steps.{ax}.mean_{k}", sum(va) / len(va) if va else None,
+                    sum(vb) / len(vb) if vb else None)
+    acts_b = {a["name"]: a for a in mb.get("actuators", [])}
+    for a in ma.get("actuators", []):
+        b = acts_b.get(a["name"])
+        if b is None:
+            continue
+        for k in ("mean_us", "std_us", "max_us", "saturation_fraction"):
+            add(f"actuators.{a['name']}.{k}", a[k], b[k])
+    return rows
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """``log compare A B``."""
+    from tiltquad_px4.logs import load_log
+    from tiltquad_px4.logs.analysis import analyse
+    from tiltquad_px4.logs.report import jsonable
+
+    ms = []
+    for p in (args.a, args.b):
+        print(f"reading {p} ...", file=sys.stderr, flush=True)
+        m = jsonable(analyse(load_log(p)).metrics)
+        _warn_integrity(p, m)
+        ms.append(m)
+    rows = compare_metrics(*ms)
+    if len(rows) <= 1:
+        raise UserError(f"{args.a} and {args.b}: no common metric besides the duration "
+                        "(need attitude tracking, steps or actuator outputs with the same names "
+                        "in both)")
+    print(f"A = {args.a}\nB = {args.b}")
+    print(_table(["metric", "A", "B", "B - A"],
+                 [[r["metric"], r["a"], r["b"], r["difference"]] for r in rows]))
+    if args.json:
+        args.json.write_text(json.dumps(jsonable({"a": str(args.a), "b": str(args.b),
+                                                  "rows": rows}), indent=1))
+    return 0
+
+
+# -- export ----------------------------------------------------------------------------------
+def cmd_export(args: argparse.Namespace) -> int:
+    """``log export FILE --to mcap|csv``."""
+    from tiltquad_px4.logs import load_log
+    from tiltquad_px4.logs.export import export_csv, export_mcap
+
+    log = load_log(args.file)
+    if not log.integrity.ok:
+        print(f"warning: {args.file}: damaged log; exporting what is readable",
+              file=sys.stderr)
+    if args.to == "mcap":
+        out = args.out or args.file.with_suffix(".mcap")
+        if out.resolve() == args.file.resolve():
+            out = args.file.with_name(args.file.stem + ".export.mcap")
+        n = export_mcap(log, out)
+        print(f"wrote {out} ({n} messages)")
+    else:
+        out = args.out or args.file.with_name(args.file.stem + "_csv")
+        files = export_csv(log, out)
+        print(f"wrote {len(files)} CSV files to {out}")
+    return 0
