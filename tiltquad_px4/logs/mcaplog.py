@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tiltquad_px4.errors import UserError
 from tiltquad_px4.logs.export import EXPORT_METADATA, LOG_PREFIX, field_name
 from tiltquad_px4.logs.model import TILTQUAD_OUTPUT_NAMES, FlightLog, OutputChannel, TopicInfo
 from tiltquad_px4.recording import SCHEMA_PREFIX, read_recording
@@ -18,6 +19,9 @@ def read_mcap(path: Path) -> FlightLog:
     """Read an MCAP file (raises UserError for empty / non-MCAP files)."""
     rec = read_recording(path)
     log = FlightLog(path=path, format="mcap")
+    if not rec.inventory:
+        raise UserError(f"{path}: MCAP holds no messages" + (
+            f" ({'; '.join(rec.problems)})" if rec.problems else ""))
     if EXPORT_METADATA in rec.all_metadata:
         return _from_export(rec, log)
     ours = bool(rec.metadata) or any(s.startswith(SCHEMA_PREFIX) for s in rec.schemas.values())

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +101,10 @@ def read_ulog(path: Path, full: bool = False) -> FlightLog:
     except Exception as exc:  # pyulog raises assorted errors on a damaged header
         raise UserError(f"{path}: cannot read ULog header/definitions "
                         f"({type(exc).__name__}: {exc}); the file is damaged or cut") from exc
+    if scan.data_times.size == 0:
+        where = f" ({scan.stop_reason})" if scan.stop_reason else ""
+        raise UserError(f"{path}: ULog holds no logged data: no topic sample after the header "
+                        f"and definitions{where}; the file is empty or cut before its data")
     log = FlightLog(path=path, format="ulog")
     t0 = int(ulog.start_timestamp)
     log.start_time_us = t0
@@ -261,8 +264,6 @@ def read_ulog(path: Path, full: bool = False) -> FlightLog:
     if ulog.dropouts:
         total = sum(d.duration for d in ulog.dropouts)
         integ.notes.append(f"logger dropouts: {len(ulog.dropouts)} ({total} ms in total)")
-    if not log.signals and not math.isnan(log.duration_s) and scan.data_times.size == 0:
-        integ.flag("no data messages in the file", t_s=0.0, truncated=True)
     return log
 
 
