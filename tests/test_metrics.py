@@ -81,6 +81,7 @@ def test_yaw_step_across_pi_is_unwrapped():
     y = wrap_angle(3.0 + 0.5 * (1 - np.exp(-t / tau)))  # 3.0 -> 3.5 rad, wraps past pi
     m = step_response(t, y, 0.0, 3.0, float(wrap_angle(3.5)), angle=True)
     assert m.rise_time_s == pytest.approx(tau * math.log(9), rel=2e-3)
+    assert m.reference == pytest.approx(3.5 - 2 * math.pi)      # reported wrapped
     assert m.overshoot_pct == 0.0
 
 

@@ -478,5 +478,6 @@ def step_response(t: np.ndarray, y: np.ndarray, t_step: float, initial: float, f
         settle = float(tw[k] + frac * (tw[k + 1] - tw[k]) - t_step)
     kp = int(np.argmax(u))
     overshoot = max(0.0, float(u[kp] - 1.0) * 100.0)
-    return StepMetrics(float(t_step), float(initial), float(final), float(rise), float(settle),
+    ref_out = float(wrap_angle(final)) if angle else float(final)
+    return StepMetrics(float(t_step), float(initial), ref_out, float(rise), float(settle),
                        overshoot, float(sse), float(tw[kp] - t_step))

@@ -1,0 +1,140 @@
+"""Our MCAP recordings through the log tools: same metrics as the ULog they were made from,
+step responses of a simulated-style run, export round trip."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from tiltquad_px4.cli import main
+from tiltquad_px4.logs import load_log
+from tiltquad_px4.logs.analysis import analyse
+from tiltquad_px4.recording import Recorder
+
+NEW = "pyulog__sample_px4_events.ulg"
+SHIFT = 1.0     # recordings start at t >= 0; the ULog has samples slightly before its origin
+
+
+@pytest.fixture(scope="module")
+def ulog(shared_dir):
+    log = load_log(shared_dir / "data" / "logs" / NEW)
+    return log, analyse(log)
+
+
+def test_ulog_and_our_mcap_give_the_same_metrics(tmp_path, ulog):
+    log, an = ulog
+    (a, b), = an.window                       # one armed interval in this log
+
+    def inside(t):
+        return (t >= a) & (t <= b)
+
+    path = tmp_path / "from_ulog.mcap"
+    att, sp = log.signals["attitude"], log.signals["attitude_setpoint"]
+    rates = log.signals["rates"]
+    out = log.signals["outputs"]
+    with Recorder(path, metadata={"vehicle": "quad", "source": NEW}) as rec:
+        for t, (r, p, y) in zip(att.t, att.values, strict=True):
+            if inside(t):
+                rec.write("/estimate/state", t + SHIFT, {"roll": r, "pitch": p, "yaw": y})
+        for t, (p, q, r) in zip(rates.t, rates.values, strict=True):
+            if inside(t):
+                rec.write("/estimate/state", t + SHIFT, {"p": p, "q": q, "r": r})
+        for t, (r, p, y) in zip(sp.t, sp.values, strict=True):
+            rec.write("/reference", t + SHIFT, {"roll": r, "pitch": p, "yaw": y})
+        for t, v in zip(out.t, out.values, strict=True):
+            if inside(t):
+                rec.write("/actuators/pwm", t + SHIFT, {"motor_us": v[:4], "servo_us": []})
+    mlog = load_log(path)
+    assert mlog.format == "mcap" and mlog.integrity.ok
+    mm = analyse(mlog).metrics
+    mu = an.metrics
+    assert mm["window"]["kind"] == "all"
+    for ax in ("roll", "pitch", "yaw"):
+        for k in ("rmse_deg", "max_abs_error_deg", "mean_abs_error_deg", "lag_s", "samples"):
+            assert mm["attitude"][ax][k] == pytest.approx(mu["attitude"][ax][k], rel=1e-9,
+                                                         abs=1e-12), (ax, k)
+    for i in range(4):
+        for k in ("min_us", "mean_us", "max_us", "std_us"):
+            assert mm["actuators"][i][k] == pytest.approx(mu["actuators"][i][k], rel=1e-12)
+    assert mm["actuators"][0]["name"] == "motor1"
+
+
+def test_steps_of_a_simulated_run_are_measured(tmp_path):
+    """A recording like the simulator's: roll step 0 -> 10 deg at 2 s with a first-order
+    response (tau 0.25 s) and a yaw step 170 -> -170 deg across the wrap at 8 s."""
+    tau = 0.25
+    path = tmp_path / "sim.mcap"
+    with Recorder(path, metadata={"vehicle": "aliv3", "scenario": "attitude-steps"}) as rec:
+        for i in range(14000):
+            t = i * 0.001
+            ref_roll = math.radians(10) if t >= 2 else 0.0
+            roll = math.radians(10) * (1 - math.exp(-(t - 2) / tau)) if t >= 2 else 0.0
+            yaw_deg = 170 + (20 * (1 - math.exp(-(t - 8) / tau)) if t >= 8 else 0.0)
+            yaw = math.radians((yaw_deg + 180) % 360 - 180)
+            rec.write("/truth/state", t, {"roll": roll, "pitch": 0.0, "yaw": yaw})
+            if i % 10 == 0:
+                rec.write("/reference", t, {"roll": ref_roll, "pitch": 0.0,
+                                            "yaw": math.radians(-170 if t >= 8 else 170)})
+                rec.write("/actuators/pwm", t, {"motor_us": [1619.0] * 4,
+                                                "servo_us": [1500.0] * 4})
+    out = tmp_path / "rep"
+    assert main(["log", "report", str(path), "--out", str(out), "--no-plots"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    steps = {s["signal"]: s for s in m["steps"]}
+    assert set(steps) == {"roll", "yaw"}
+    r = steps["roll"]
+    assert r["t_step_s"] == pytest.approx(2.0) and r["reference"] == pytest.approx(10.0)
+    assert r["rise_time_s"] == pytest.approx(tau * math.log(9), rel=0.01)
+    assert r["settling_time_s"] == pytest.approx(tau * math.log(50), rel=0.01)
+    assert r["overshoot_pct"] == pytest.approx(0.0, abs=0.1)
+    y = steps["yaw"]
+    assert y["reference"] == pytest.approx(-170.0)
+    assert y["rise_time_s"] == pytest.approx(tau * math.log(9), rel=0.01)
+    assert [a["name"] for a in m["actuators"]] == ["motor1", "motor2", "motor3", "motor4",
+                                                   "phi2", "phi4", "theta2", "theta4"]
+
+
+def test_export_to_mcap_round_trip(tmp_path, shared_dir, ulog, capsys):
+    src = shared_dir / "data" / "logs" / NEW
+    dst = tmp_path / "events.mcap"
+    assert main(["log", "export", str(src), "--to", "mcap", "--out", str(dst)]) == 0
+    with open(dst, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic: c for c in summary.channels.values()}
+        schemas = summary.schemas
+    assert "/ulog/vehicle_attitude" in topics and "/log/attitude" in topics
+    ch = topics["/ulog/vehicle_attitude"]
+    assert schemas[ch.schema_id].encoding == "jsonschema" and ch.message_encoding == "json"
+    counts = summary.statistics.channel_message_counts
+    from pyulog import ULog
+
+    u = ULog(str(src), ["vehicle_attitude"])
+    assert counts[ch.id] == len(u.get_dataset("vehicle_attitude").data["timestamp"])
+    # the exported file reports like the original
+    _, an = ulog
+    m2 = analyse(load_log(dst)).metrics
+    for ax in ("roll", "pitch", "yaw"):
+        assert m2["attitude"][ax]["rmse_deg"] == pytest.approx(
+            an.metrics["attitude"][ax]["rmse_deg"], rel=1e-9)
+    assert [a["mean_us"] for a in m2["actuators"]] == pytest.approx(
+        [a["mean_us"] for a in an.metrics["actuators"]], rel=1e-12)
+    assert m2["duration_s"] == pytest.approx(an.metrics["duration_s"])
+
+
+def test_export_to_csv(tmp_path, shared_dir, ulog):
+    log, _ = ulog
+    src = shared_dir / "data" / "logs" / NEW
+    out = tmp_path / "csv"
+    assert main(["log", "export", str(src), "--to", "csv", "--out", str(out)]) == 0
+    rows = (out / "outputs.csv").read_text().splitlines()
+    assert rows[0].startswith("t_s,out1 [us]")
+    assert len(rows) - 1 == len(log.signals["outputs"])
+    t, first = rows[1].split(",")[:2]
+    assert float(t) == log.signals["outputs"].t[0]
+    assert float(first) == log.signals["outputs"].values[0, 0]
+    assert np.isfinite(float(rows[-1].split(",")[1]))
