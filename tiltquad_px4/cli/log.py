@@ -168,15 +168,15 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 # -- report ----------------------------------------------------------------------------------
-def _report_worker(job: tuple[str, str, bool, bool | None, bool]) -> tuple[str, Any, str | None,
-                                                                           float]:
+def _report_worker(job: tuple[str, str, bool, bool | None]) -> tuple[str, Any, str | None,
+                                                                     float]:
     """Process-pool worker: one log's report; user errors come back as text."""
     from tiltquad_px4.logs.report import report_one
 
-    path, out, plots, tiltquad, parallel = job
+    path, out, plots, tiltquad = job
     t0 = time.perf_counter()
     try:
-        m = report_one(Path(path), Path(out), plots=plots, tiltquad=tiltquad, parallel=parallel)
+        m = report_one(Path(path), Path(out), plots=plots, tiltquad=tiltquad)
         return path, m, None, time.perf_counter() - t0
     except UserError as exc:
         return path, None, str(exc), time.perf_counter() - t0
@@ -205,7 +205,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     single = len(files) == 1 and not args.files[0].is_dir()
     plots = not args.no_plots
     if single:
-        job = (str(files[0]), str(out), plots, args.tiltquad, (os.cpu_count() or 1) >= 2)
+        job = (str(files[0]), str(out), plots, args.tiltquad)
         print(f"[1/1] {files[0]} ...", file=sys.stderr, flush=True)
         path, m, err, dt = _report_worker(job)
         if err is not None:
@@ -215,7 +215,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(_summary([summary_row(files[0].name, m)]))
         return 0
     names = _unique_names(files)
-    jobs = [(str(f), str(out / n), plots, args.tiltquad, False)
+    jobs = [(str(f), str(out / n), plots, args.tiltquad)
             for f, n in zip(files, names, strict=True)]
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:

@@ -96,55 +96,14 @@ def _output_groups(log: FlightLog) -> list[tuple[str, list[int]]]:
     return [("outputs", list(range(len(names))))]
 
 
-def render_figures(jobs: list[tuple[str, tuple, dict]], parallel: bool = False) -> list[str]:
-    """Run plot jobs ``(function name in plots, args, kwargs)``; base64 PNGs in job order.
-
-    With ``parallel`` every second job is drawn in a forked child process while this process
-    draws the others (matplotlib is single-threaded; this uses both cores).
-    """
+def render_figures(jobs: list[tuple[str, tuple, dict]]) -> list[str]:
+    """Draw plot jobs ``(figure kind, args, kwargs)`` on one canvas; base64 PNGs in order."""
     from tiltquad_px4.logs import plots as pl
 
-    def run(sel: list[tuple[str, tuple, dict]]) -> list[str]:
-        return [getattr(pl, name)(*args, **kw) for name, args, kw in sel]
-
-    if not parallel or len(jobs) < 2:
-        return run(jobs)
-    import multiprocessing as mp
-
-    try:
-        ctx = mp.get_context("fork")
-    except ValueError:  # no fork on this platform
-        return run(jobs)
-    if mp.current_process().daemon:
-        return run(jobs)
-    mine, theirs = jobs[0::2], jobs[1::2]     # alternate: callers sort by cost
-    recv, send = ctx.Pipe(duplex=False)
-
-    def child() -> None:
-        try:
-            send.send(("ok", run(theirs)))
-        except BaseException as exc:  # report back, never hang the parent
-            send.send(("error", repr(exc)))
-        finally:
-            send.close()
-
-    proc = ctx.Process(target=child, daemon=True)
-    proc.start()
-    send.close()
-    try:
-        first = run(mine)
-        status, payload = recv.recv()
-    finally:
-        proc.join()
-    other = payload if status == "ok" else run(theirs)
-    out: list[str] = []
-    for i in range(len(jobs)):
-        out.append(first[i // 2] if i % 2 == 0 else other[i // 2])
-    return out
+    return pl.render(jobs)
 
 
-def render_report(log: FlightLog, an: Analysis, plots: bool = True,
-                  parallel: bool = False) -> str:
+def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
     """The HTML text of one log's report (one section per analysis)."""
     jobs: list[tuple[str, tuple, dict]] = []
 
@@ -186,7 +145,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True,
                             [[ax, d["rmse_deg"], d["max_abs_error_deg"], d["mean_abs_error_deg"],
                               d["lag_s"], d["samples"]] for ax, d in m["attitude"].items()]))
         if plots:
-            parts.append(_Plot("tracking_figure", "attitude tracking", s["attitude"], AXES,
+            parts.append(_Plot("tracking", "attitude tracking", s["attitude"], AXES,
                                AXES, 180 / math.pi, "deg", an.window, segments=seg,
                                angle_wrap=(False, False, True)))
     else:
@@ -200,7 +159,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True,
                               d["steady_state_error"]] for d in m["steps"]]))
         if plots:
             e = log.signals["attitude"]
-            parts.append(_Plot("steps_figure", "steps", e.t, e.values, m["steps"], AXES))
+            parts.append(_Plot("steps", "steps", e.t, e.values, m["steps"], AXES))
     else:
         parts.append("<p class='muted'>No step found in the attitude setpoints "
                      "(steps of at least 3 deg roll/pitch or 10 deg yaw, held 0.5 s).</p>")
@@ -212,7 +171,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True,
                               d["mean_abs_error_deg_s"], d["lag_s"], d["samples"]]
                              for ax, d in m["rates"].items()]))
         if plots:
-            parts.append(_Plot("tracking_figure", "rate tracking", s["rates"], ("p", "q", "r"),
+            parts.append(_Plot("tracking", "rate tracking", s["rates"], ("p", "q", "r"),
                                ("roll rate", "pitch rate", "yaw rate"), 180 / math.pi,
                                "deg/s", an.window))
     else:
@@ -235,7 +194,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True,
                                 [[" - ".join(d["pair"]), d["mean_difference_us"],
                                   d["relative_pct"]] for d in m["imbalance"]]))
         if plots:
-            parts.append(_Plot("outputs_figure", "actuator outputs", s["outputs"], an.window,
+            parts.append(_Plot("outputs", "actuator outputs", s["outputs"], an.window,
                                _output_groups(log)))
     else:
         parts.append("<p class='muted'>No actuator outputs in this log.</p>")
@@ -265,7 +224,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True,
                 rows.append([f"{n} {ax}", d["sample_rate_hz"], p["peak_hz"], p["rms"], d["unit"]])
         parts.append(_table(["sensor", "rate [Hz]", "peak above 2 Hz [Hz]", "RMS", "unit"], rows))
         if plots and psds:
-            parts.append(_Plot("spectrum_figure", "vibration spectrum", psds))
+            parts.append(_Plot("spectrum", "vibration spectrum", psds))
     else:
         parts.append("<p class='muted'>No gyro/accelerometer data.</p>")
     parts.append("<h2>8. Logged messages</h2>")
@@ -284,19 +243,12 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True,
                                                 sorted(log.parameters.items())], left=1) +
                      "</details>")
     parts.append("<p class='muted'>Generated by tiltquad-px4 log report.</p></body></html>")
-    # the heavy figures first, split over both processes
-    order = sorted(range(len(jobs)), key=lambda i: -_JOB_COST.get(jobs[i][0], 1))
-    pngs = render_figures([jobs[i] for i in order], parallel=parallel)
-    by_job = dict(zip(order, pngs, strict=True))
-    return "".join(_img(by_job[p.index], p.alt) if isinstance(p, _Plot) else p for p in parts)
-
-
-#: relative drawing cost of each figure kind (to balance the two processes)
-_JOB_COST = {"tracking_figure": 3, "steps_figure": 3, "spectrum_figure": 2, "outputs_figure": 2}
+    pngs = render_figures(jobs)
+    return "".join(_img(pngs[p.index], p.alt) if isinstance(p, _Plot) else p for p in parts)
 
 
 def report_one(path: Path, out_dir: Path, plots: bool = True,
-               tiltquad: bool | None = None, parallel: bool = False) -> dict[str, Any]:
+               tiltquad: bool | None = None) -> dict[str, Any]:
     """Read, analyse and write ``out_dir/report.html`` and ``out_dir/metrics.json``.
 
     Returns the metrics (JSON-ready). Raises UserError for unreadable logs.
@@ -310,7 +262,7 @@ def report_one(path: Path, out_dir: Path, plots: bool = True,
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics = jsonable(an.metrics)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    text = render_report(log, an, plots=plots, parallel=parallel)
+    text = render_report(log, an, plots=plots)
     (out_dir / "report.html").write_text(text, encoding="utf-8")
     return metrics
 
