@@ -93,3 +93,38 @@ def test_compare_without_common_metrics_is_a_user_error(shared_dir, capsys):
     assert main(["log", "compare", str(logs / "rosbag2__talker.mcap"),
                  str(logs / "rosbag2__topics_and_services.mcap")]) == 2
     assert "no common metric" in capsys.readouterr().err
+
+
+def test_tiltquad_airframe_names_the_outputs(shared_dir, tmp_path):
+    """A ULog whose SYS_AUTOSTART is the tilt-quadrotor's 4100 (written here with pyulog)."""
+    from pyulog import ULog
+
+    from tiltquad_px4.logs import load_log
+
+    u = ULog(str(shared_dir / "data" / "logs" / "pyulog__sample_log_small.ulg"))
+    u.initial_parameters["SYS_AUTOSTART"] = 4100
+    path = tmp_path / "tiltquad.ulg"
+    u.write_ulog(str(path))
+    log = load_log(path)
+    assert log.tiltquad and log.vehicle_type == "tilt-quad"
+    names = [o.name for o in log.outputs]
+    assert names[:8] == ["motor1", "motor2", "motor3", "motor4", "phi2", "phi4", "theta2",
+                         "theta4"]
+    out = tmp_path / "rep"
+    assert main(["log", "report", str(path), "--out", str(out), "--no-plots"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert [a["name"] for a in m["actuators"]][:8] == names[:8]
+    pairs = [d["pair"] for d in m["imbalance"]]
+    assert pairs == [["motor1", "motor3"], ["motor2", "motor4"]]
+    # and the override: generic names on request
+    assert main(["log", "report", str(path), "--out", str(out), "--no-plots", "--generic"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["actuators"][0]["name"] == "out0.1"
+
+
+def test_strict_makes_missing_topics_an_error(shared_dir, tmp_path, capsys):
+    path = shared_dir / "data" / "logs" / "rosbag2__talker.mcap"
+    assert main(["log", "report", str(path), "--out", str(tmp_path), "--strict"]) == 2
+    err = capsys.readouterr().err
+    assert "rosbag2__talker.mcap: missing topics" in err and "attitude" in err
+    assert "Traceback" not in err

@@ -42,6 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="worker processes for batches (default: number of cores, at most 2 "
                         "per core pair)")
     r.add_argument("--no-plots", action="store_true", help="tables only (faster)")
+    r.add_argument("--strict", action="store_true",
+                   help="a log lacking the topics of an analysis is an error (exit 2) instead "
+                        "of a note")
     naming = r.add_mutually_exclusive_group()
     naming.add_argument("--tiltquad", dest="tiltquad", action="store_true", default=None,
                         help="name outputs motor1-4, phi2, phi4, theta2, theta4 regardless of "
@@ -168,15 +171,18 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 # -- report ----------------------------------------------------------------------------------
-def _report_worker(job: tuple[str, str, bool, bool | None]) -> tuple[str, Any, str | None,
-                                                                     float]:
+def _report_worker(job: tuple[str, str, bool, bool | None, bool]) -> tuple[str, Any, str | None,
+                                                                           float]:
     """Process-pool worker: one log's report; user errors come back as text."""
     from tiltquad_px4.logs.report import report_one
 
-    path, out, plots, tiltquad = job
+    path, out, plots, tiltquad, strict = job
     t0 = time.perf_counter()
     try:
         m = report_one(Path(path), Path(out), plots=plots, tiltquad=tiltquad)
+        if strict and m["missing"]:
+            return path, m, f"{path}: missing topics: " + "; ".join(m["missing"]), \
+                time.perf_counter() - t0
         return path, m, None, time.perf_counter() - t0
     except UserError as exc:
         return path, None, str(exc), time.perf_counter() - t0
@@ -205,7 +211,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     single = len(files) == 1 and not args.files[0].is_dir()
     plots = not args.no_plots
     if single:
-        job = (str(files[0]), str(out), plots, args.tiltquad)
+        job = (str(files[0]), str(out), plots, args.tiltquad, args.strict)
         print(f"[1/1] {files[0]} ...", file=sys.stderr, flush=True)
         path, m, err, dt = _report_worker(job)
         if err is not None:
@@ -215,7 +221,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(_summary([summary_row(files[0].name, m)]))
         return 0
     names = _unique_names(files)
-    jobs = [(str(f), str(out / n), plots, args.tiltquad)
+    jobs = [(str(f), str(out / n), plots, args.tiltquad, args.strict)
             for f, n in zip(files, names, strict=True)]
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:
@@ -230,8 +236,11 @@ def cmd_report(args: argparse.Namespace) -> int:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
+        from tiltquad_px4.logs.report import warm_up
+
         try:
             ctx = mp.get_context("fork")
+            warm_up(tlogs=any(f.suffix.lower() == ".tlog" for f in files))  # shared by forks
         except ValueError:
             ctx = mp.get_context()
         pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
@@ -256,6 +265,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         m, err = results[str(f)]
         rows.append(summary_row(n, m, err))
         if err is None:
+            links[n] = f"{n}/report.html"
+        elif m is not None:
             links[n] = f"{n}/report.html"
         entries.append({"file": str(f), "name": n, "report": f"{n}/report.html" if err is None
                         else None, "error": err, "metrics": m})

@@ -247,6 +247,21 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
     return "".join(_img(pngs[p.index], p.alt) if isinstance(p, _Plot) else p for p in parts)
 
 
+def warm_up(tlogs: bool = False) -> None:
+    """Import the heavy libraries once (before forking batch workers, so they share them)."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import pyulog  # noqa: F401
+    import scipy.signal  # noqa: F401
+
+    from tiltquad_px4.logs import plots
+
+    plots._font()
+    if tlogs:
+        from pymavlink import mavutil
+
+        mavutil.set_dialect("ardupilotmega")
+
+
 def report_one(path: Path, out_dir: Path, plots: bool = True,
                tiltquad: bool | None = None) -> dict[str, Any]:
     """Read, analyse and write ``out_dir/report.html`` and ``out_dir/metrics.json``.
