@@ -128,3 +128,12 @@ def test_strict_makes_missing_topics_an_error(shared_dir, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "rosbag2__talker.mcap: missing topics" in err and "attitude" in err
     assert "Traceback" not in err
+
+
+def test_generated_airframe_parameters_are_recognised():
+    from tiltquad_px4.logs.ulog import is_tiltquad_airframe
+
+    assert is_tiltquad_airframe({"SYS_AUTOSTART": 14100})
+    assert is_tiltquad_airframe({"CA_AIRFRAME": 9, "CA_ROTOR_COUNT": 4, "CA_SV_CS_COUNT": 4})
+    assert not is_tiltquad_airframe({"SYS_AUTOSTART": 4001, "CA_AIRFRAME": 0,
+                                     "CA_ROTOR_COUNT": 4})

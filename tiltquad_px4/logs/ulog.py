@@ -39,18 +39,26 @@ MAV_TYPES = {1: "fixed-wing", 2: "quadrotor", 3: "coaxial", 4: "helicopter", 13:
              20: "vtol (tailsitter quad)", 21: "vtol (tiltrotor)", 22: "vtol (fixed rotor)",
              10: "ground rover", 12: "submarine"}
 
-#: SYS_AUTOSTART of the public tilt-quadrotor airframe (PX4 PR #9496)
-TILTQUAD_AUTOSTART = frozenset({4100})
+def tiltquad_autostarts() -> frozenset[int]:
+    """SYS_AUTOSTART numbers of our airframes: the public Tilt-Quadrotor (4100, PX4 PR #9496,
+    also what the legacy generator writes) and the generator's modern one (14100)."""
+    try:
+        from tiltquad_px4.px4.generate import LEGACY_AUTOSTART, MODERN_AUTOSTART
+
+        return frozenset({LEGACY_AUTOSTART, MODERN_AUTOSTART})
+    except ImportError:  # generator not installed: its documented numbers
+        return frozenset({4100, 14100})
 
 
 def is_tiltquad_airframe(params: dict) -> bool:
-    """Our airframe: SYS_AUTOSTART 4100, or a control-allocation setup with 4 rotors and the 4
-    servos as torque control surfaces (what the project's airframe generator writes)."""
-    if int(params.get("SYS_AUTOSTART", 0) or 0) in TILTQUAD_AUTOSTART:
+    """Our airframe: SYS_AUTOSTART 4100 or 14100, or a Custom control allocation
+    (CA_AIRFRAME 9) with 4 rotors and 4 servos as torque control surfaces, which is what the
+    project's airframe generator writes."""
+    if int(params.get("SYS_AUTOSTART", 0) or 0) in tiltquad_autostarts():
         return True
-    return (int(params.get("CA_ROTOR_COUNT", -1)) == 4
-            and int(params.get("CA_SV_CS_COUNT", -1)) == 4
-            and int(params.get("CA_AIRFRAME", -1)) in (0, 11))
+    return (int(params.get("CA_AIRFRAME", -1)) == 9
+            and int(params.get("CA_ROTOR_COUNT", -1)) == 4
+            and int(params.get("CA_SV_CS_COUNT", -1)) == 4)
 
 
 def _mask_nonzero_channels(values: np.ndarray) -> list[int]:
