@@ -152,6 +152,7 @@ def _steps(log: FlightLog, window) -> list[dict[str, Any]]:
         return out
     e, s = log.signals["attitude"], log.signals["attitude_setpoint"]
     deg = 180.0 / math.pi
+    found: list[tuple[str, mt.Step]] = []
     for ax in AXES:
         ts, xs = s.t, s.column(ax)
         keep = _mask(ts, window) & np.isfinite(xs)
@@ -160,16 +161,22 @@ def _steps(log: FlightLog, window) -> list[dict[str, Any]]:
         steps = mt.detect_steps(ts[keep], xs[keep], min_step=math.radians(STEP_MIN_DEG[ax]),
                                 max_transition_s=0.3, min_hold_s=0.5, hold_tolerance=0.1,
                                 angle=ax == "yaw")
-        for st in steps:
-            r = mt.step_response(e.t, e.column(ax), st.t_s, st.initial, st.final,
-                                 t_end=st.t_end_s, angle=ax == "yaw")
-            d = r.to_dict(ax)
-            for k in ("initial", "reference", "steady_state_error"):
-                if d[k] is not None:
-                    d[k] = float(d[k]) * deg
-            d["unit"] = "deg"
-            d["window_end_s"] = st.t_end_s
-            out.append(d)
+        found.extend((ax, st) for st in steps)
+    starts = sorted(st.t_s for _, st in found)
+    for ax, st in found:
+        # a step's window ends at the next step of any axis (or the end of its own hold)
+        later = [t for t in starts if t > st.t_s]
+        t_end = min(st.t_end_s, later[0]) if later else st.t_end_s
+        st = mt.Step(st.t_s, t_end, st.initial, st.final)
+        r = mt.step_response(e.t, e.column(ax), st.t_s, st.initial, st.final,
+                             t_end=st.t_end_s, angle=ax == "yaw")
+        d = r.to_dict(ax)
+        for k in ("initial", "reference", "steady_state_error"):
+            if d[k] is not None:
+                d[k] = float(d[k]) * deg
+        d["unit"] = "deg"
+        d["window_end_s"] = st.t_end_s
+        out.append(d)
     out.sort(key=lambda d: d["t_step_s"])
     return out
 
@@ -279,6 +286,11 @@ def _commands(log: FlightLog) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     if log.has("thrust_setpoint"):
         s = log.signals["thrust_setpoint"]
         cmds["thrust_sp"] = (s.t, s.values.ravel())
+    if not cmds and log.has("rates"):
+        # no command recorded (e.g. a simulation recording): the measured body rates
+        s = log.signals["rates"]
+        for ax, c in zip(AXES, RATE_AXES, strict=True):
+            cmds[f"{ax}_rate"] = (s.t, s.column(c))
     return cmds
 
 
@@ -309,9 +321,10 @@ def _correlations(log: FlightLog, window) -> tuple[dict[str, dict[str, float | N
                          for k, (tc, xc) in cmds.items()}
     carriers: dict[str, list[dict[str, Any]]] = {}
     for ax in (*AXES, "thrust"):
-        key = f"{ax}_torque_sp" if f"{ax}_torque_sp" in cmds else (
-            f"{ax}_rate_sp" if ax != "thrust" else "thrust_sp")
-        if key not in cmds:
+        keys = [f"{ax}_torque_sp", f"{ax}_rate_sp", f"{ax}_rate"] if ax != "thrust" \
+            else ["thrust_sp"]
+        key = next((k for k in keys if k in cmds), None)
+        if key is None:
             continue
         rows = [{"name": nm, "correlation": c[key]} for nm, c in corr.items()
                 if c.get(key) is not None and abs(c[key]) >= 0.5]
