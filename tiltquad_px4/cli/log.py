@@ -226,7 +226,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:
         raise UserError(f"--jobs {args.jobs}: must be at least 1")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{out}: cannot create the output folder: {exc.strerror or exc}") from exc
     results: dict[str, tuple[Any, str | None]] = {}
     done = 0
     if n_jobs == 1 or len(jobs) == 1:

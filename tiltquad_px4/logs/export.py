@@ -224,7 +224,10 @@ def export_mcap(log: FlightLog, path: Path) -> int:
 
 def export_csv(log: FlightLog, folder: Path) -> list[Path]:
     """One CSV per signal (``t_s`` then the columns with units in the header)."""
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{folder}: cannot create the CSV folder: {exc.strerror or exc}") from exc
     written = []
     for name, sig in log.signals.items():
         p = folder / f"{name}.csv"

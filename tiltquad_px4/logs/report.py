@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from tiltquad_px4.errors import UserError
 from tiltquad_px4.logs.analysis import AXES, Analysis, analyse
 from tiltquad_px4.logs.model import FlightLog
 
@@ -274,11 +275,14 @@ def report_one(path: Path, out_dir: Path, plots: bool = True,
     if tiltquad is not None:
         apply_naming(log, tiltquad)
     an = analyse(log)
-    out_dir.mkdir(parents=True, exist_ok=True)
     metrics = jsonable(an.metrics)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     text = render_report(log, an, plots=plots)
-    (out_dir / "report.html").write_text(text, encoding="utf-8")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        (out_dir / "report.html").write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"{out_dir}: cannot write the report: {exc.strerror or exc}") from exc
     return metrics
 
 
