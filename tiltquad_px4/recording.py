@@ -145,10 +145,13 @@ def _integer(v: Any) -> int | None:
 
 
 def _array(v: Any) -> list[float | None]:
-    arr = np.asarray(v, dtype=float).ravel()
-    if np.isnan(arr).any():
-        return [None if math.isnan(x) else x for x in arr.tolist()]
-    return arr.tolist()
+    if isinstance(v, list):
+        out = [float(x) for x in v]
+    else:
+        out = np.asarray(v, dtype=float).ravel().tolist()
+    if any(x != x for x in out):
+        return [None if x != x else x for x in out]
+    return out
 
 
 _ENCODE = {"number": _number, "integer": _integer, "array": _array}
@@ -209,6 +212,7 @@ class Recorder:
         self._writer.add_metadata(METADATA_NAME, meta)
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
+        self._json = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
         self._flush_interval = float(flush_interval_s)
         self._last_flush = time.monotonic()
         self._closed = False
@@ -259,16 +263,20 @@ class Recorder:
         msg: dict[str, Any] = {}
         for name, value in values.items():
             enc = encoders.get(name)
-            if enc is None:
+            if enc is _number:                      # the common case, inlined
+                x = float(value)
+                msg[name] = x if x == x else None
+            elif enc is None:
                 raise ValueError(
                     f"unknown field {name!r} for topic {topic}; known: {', '.join(encoders)}"
                 )
-            msg[name] = enc(value)
+            else:
+                msg[name] = enc(value)
         cid = self._channel_id(topic)
         ns = round(t_s * 1e9)
         if ns < 0:
             raise ValueError(f"negative time {t_s} s on {topic}")
-        data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+        data = self._json(msg).encode()
         self._writer.add_message(cid, log_time=ns, data=data, publish_time=ns,
                                  sequence=self.message_count)
         self.message_count += 1
