@@ -167,3 +167,18 @@ def test_bad_files_raise_user_errors_naming_the_file(tmp_path):
         read_recording(junk)
     with pytest.raises(UserError, match="missing.mcap: cannot open"):
         read_recording(tmp_path / "missing.mcap")
+
+
+def test_extra_channels(tmp_path):
+    from tiltquad_px4.recording import Channel, Field
+
+    extra = Channel("/estimate/thesis", "VehicleState", "thesis-faithful estimators",
+                    {"roll": Field("number", "rad"), "gyro_bias": Field("array", "rad/s", 3)})
+    path = tmp_path / "extra.mcap"
+    with Recorder(path, extra_channels=[extra]) as rec:
+        rec.write("/estimate/thesis", 0.5, {"roll": 0.25, "gyro_bias": [0.0, 0.01, -0.01]})
+        with pytest.raises(ValueError, match="unknown field"):
+            rec.write("/estimate/thesis", 0.5, {"pitch": 0.0})
+    data = read_recording(path)
+    assert data["/estimate/thesis"]["roll"][0] == 0.25
+    assert data["/estimate/thesis"]["gyro_bias"].shape == (1, 3)
