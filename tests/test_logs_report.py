@@ -86,6 +86,12 @@ def test_compare_two_logs(shared_dir, tmp_path, capsys):
     rows = {r["metric"]: r for r in json.loads(out.read_text())["rows"]}
     r = rows["attitude.roll.rmse_deg"]
     assert r["difference"] == pytest.approx(r["b"] - r["a"])
+    # the HTML page: table plus overlay plots of attitude and of the common outputs
+    page = tmp_path / "page"
+    assert main(["log", "compare", str(a), str(b), "--out", str(page)]) == 0
+    html = (page / "compare.html").read_text()
+    assert html.count("src='data:image/png;base64,") == 2 and "attitude.roll.rmse_deg" in html
+    assert json.loads((page / "compare.json").read_text())["rows"] == list(rows.values())
 
 
 def test_compare_without_common_metrics_is_a_user_error(shared_dir, capsys):

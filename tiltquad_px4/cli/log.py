@@ -59,6 +59,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("a", type=Path, metavar="A")
     c.add_argument("b", type=Path, metavar="B")
     c.add_argument("--json", type=Path, metavar="FILE", help="also write the comparison as JSON")
+    c.add_argument("--out", type=Path, metavar="DIR",
+                   help="also write DIR/compare.html (table and overlay plots) and "
+                        "DIR/compare.json")
     c.set_defaults(func=cmd_compare)
 
     e = sub.add_parser("export", help="convert a log to MCAP or CSV",
@@ -341,12 +344,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from tiltquad_px4.logs.analysis import analyse
     from tiltquad_px4.logs.report import jsonable
 
-    ms = []
+    ms, logs, ans = [], [], []
     for p in (args.a, args.b):
         print(f"reading {p} ...", file=sys.stderr, flush=True)
-        m = jsonable(analyse(load_log(p)).metrics)
+        log = load_log(p)
+        an = analyse(log)
+        m = jsonable(an.metrics)
         _warn_integrity(p, m)
         ms.append(m)
+        logs.append(log)
+        ans.append(an)
     rows = compare_metrics(*ms)
     if len(rows) <= 1:
         raise UserError(f"{args.a} and {args.b}: no common metric besides the duration "
@@ -355,9 +362,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(f"A = {args.a}\nB = {args.b}")
     print(_table(["metric", "A", "B", "B - A"],
                  [[r["metric"], r["a"], r["b"], r["difference"]] for r in rows]))
-    if args.json:
-        args.json.write_text(json.dumps(jsonable({"a": str(args.a), "b": str(args.b),
-                                                  "rows": rows}), indent=1))
+    doc = json.dumps(jsonable({"a": str(args.a), "b": str(args.b), "rows": rows}), indent=1)
+    try:
+        if args.json:
+            args.json.write_text(doc)
+        if args.out:
+            from tiltquad_px4.logs.report import render_compare
+
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "compare.json").write_text(doc)
+            (args.out / "compare.html").write_text(render_compare(logs, ans, rows),
+                                                   encoding="utf-8")
+            print(f"wrote {args.out / 'compare.html'}", file=sys.stderr)
+    except OSError as exc:
+        raise UserError(f"{args.json or args.out}: cannot write: {exc.strerror or exc}") from exc
     return 0
 
 

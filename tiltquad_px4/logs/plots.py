@@ -473,12 +473,38 @@ def steps_draw(cv: Canvas, t: np.ndarray, y: np.ndarray, steps: list[dict[str, A
                 va="top")
 
 
+def overlay_height(curves, labels, unit) -> float:
+    """Height in px of :func:`overlay_draw`."""
+    return _stack_height([96.0] * len(labels))
+
+
+def overlay_draw(cv: Canvas, curves: list[tuple[str, np.ndarray, np.ndarray]],
+                 labels: tuple[str, ...], unit: str) -> None:
+    """Several logs' signals on common panels: ``curves`` are ``(name, t, values (n, k))``
+    with ``t`` already aligned (e.g. from each log's first armed time)."""
+    xlim = _x_range(*[c[1] for c in curves])
+    panels = cv.stack([96.0] * len(labels), xlim)
+    xs = _nice_ticks(*xlim, 7)
+    for k, (p, lab) in enumerate(zip(panels, labels, strict=True)):
+        for j, (_, t, v) in enumerate(curves):
+            tt, yy = envelope(t, v[:, k])
+            p.line(tt, yy, _COLORS[j % len(_COLORS)])
+        p.finish()
+        p.xgrid(xs, labels=k == len(labels) - 1)
+        p.ylabel(f"{lab} [{unit}]")
+    panels[0].legend([(name, _COLORS[j % len(_COLORS)]) for j, (name, _, _) in
+                      enumerate(curves)])
+    cv.text(0.5 * (LEFT + cv.W - RIGHT), 4, "time from the start of the analysis window [s]",
+            size=8, ha="center", va="bottom")
+
+
 #: figure kinds: name -> (height in px, draw into the current block)
 FIGURES = {
     "tracking": (tracking_height, tracking_draw),
     "outputs": (outputs_height, outputs_draw),
     "spectrum": (spectrum_height, spectrum_draw),
     "steps": (steps_height, steps_draw),
+    "overlay": (overlay_height, overlay_draw),
 }
 
 
