@@ -108,12 +108,13 @@ def segmentation(log: FlightLog) -> dict[str, Any]:
 
 def analysis_window(log: FlightLog, seg: dict[str, Any]) -> tuple[list[tuple[float, float]], str]:
     """The armed intervals (or the whole log), cut where good data ends."""
-    if "armed" in log.signals:
+    if "armed" in log.signals and seg["armed"]:
         win = [(a, b) for a, b in seg["armed"]]
         kind = "armed"
     else:
-        win = [(0.0, float(log.duration_s))]
-        kind = "all"
+        start = min((float(s.t[0]) for s in log.signals.values() if len(s)), default=0.0)
+        win = [(min(start, 0.0), float(log.duration_s))]
+        kind = "all" if "armed" not in log.signals else "all (never armed)"
     g = log.integrity.good_until_s
     if math.isfinite(g):
         win = [(a, min(b, g)) for a, b in win if a < g]
