@@ -143,3 +143,14 @@ def test_generated_airframe_parameters_are_recognised():
     assert is_tiltquad_airframe({"CA_AIRFRAME": 9, "CA_ROTOR_COUNT": 4, "CA_SV_CS_COUNT": 4})
     assert not is_tiltquad_airframe({"SYS_AUTOSTART": 4001, "CA_AIRFRAME": 0,
                                      "CA_ROTOR_COUNT": 4})
+
+
+def test_progress_while_reading_a_long_tlog(shared_dir, tmp_path, capsys):
+    path = shared_dir / "data" / "logs" / "uavlogviewer__vtol.tlog"
+    assert main(["log", "report", str(path), "--out", str(tmp_path), "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    shown = [int(x) for x in re.findall(r"reading .*vtol\.tlog: (\d+) %", err)]
+    assert len(shown) >= 5 and shown == sorted(shown)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["software"].startswith("ArduPlane V3.10.0")
+    assert m["segments"]["modes"][0]["mode"] == "QLOITER"

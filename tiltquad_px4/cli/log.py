@@ -179,10 +179,11 @@ def _report_worker(job: tuple[str, str, bool, bool | None, bool]) -> tuple[str, 
     """Process-pool worker: one log's report; user errors come back as text."""
     from tiltquad_px4.logs.report import report_one
 
-    path, out, plots, tiltquad, strict = job
+    path, out, plots, tiltquad, strict = job[:5]
+    progress = _progress_printer(path) if len(job) > 5 and job[5] else None
     t0 = time.perf_counter()
     try:
-        m = report_one(Path(path), Path(out), plots=plots, tiltquad=tiltquad)
+        m = report_one(Path(path), Path(out), plots=plots, tiltquad=tiltquad, progress=progress)
         if strict and m["missing"]:
             return path, m, f"{path}: missing topics: " + "; ".join(m["missing"]), \
                 time.perf_counter() - t0
@@ -192,6 +193,19 @@ def _report_worker(job: tuple[str, str, bool, bool | None, bool]) -> tuple[str, 
     except Exception as exc:  # a bug on one file must not stop a batch
         return path, None, f"{path}: internal error {type(exc).__name__}: {exc}", \
             time.perf_counter() - t0
+
+
+def _progress_printer(path: str):
+    """A progress callback printing every further 10 % to stderr."""
+    last = [0]
+
+    def show(fraction: float) -> None:
+        pct = int(fraction * 10) * 10
+        if pct > last[0]:
+            last[0] = pct
+            print(f"  reading {path}: {pct} %", file=sys.stderr, flush=True)
+
+    return show
 
 
 def _unique_names(paths: list[Path]) -> list[str]:
@@ -214,7 +228,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     single = len(files) == 1 and not args.files[0].is_dir()
     plots = not args.no_plots
     if single:
-        job = (str(files[0]), str(out), plots, args.tiltquad, args.strict)
+        job = (str(files[0]), str(out), plots, args.tiltquad, args.strict, True)
         print(f"[1/1] {files[0]} ...", file=sys.stderr, flush=True)
         path, m, err, dt = _report_worker(job)
         if err is not None:

@@ -3,6 +3,7 @@ analyses (segmentation, tracking, steps, actuators, vibration), HTML reports and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from tiltquad_px4.errors import UserError
@@ -43,8 +44,12 @@ def detect_format(path: Path) -> str:
     raise UserError(f"{path}: not a flight log (neither PX4 ULog, MAVLink tlog nor MCAP)")
 
 
-def load_log(path: str | Path, full: bool = False) -> FlightLog:
-    """Read any supported log into a :class:`FlightLog` (format from the content)."""
+def load_log(path: str | Path, full: bool = False,
+             progress: Callable[[float], None] | None = None) -> FlightLog:
+    """Read any supported log into a :class:`FlightLog` (format from the content).
+
+    ``progress(fraction)`` is called while long files are read (tlogs, whose decoding is the
+    slow part)."""
     path = Path(path)
     fmt = detect_format(path)
     if fmt == "ulog":
@@ -54,7 +59,7 @@ def load_log(path: str | Path, full: bool = False) -> FlightLog:
     if fmt == "tlog":
         from tiltquad_px4.logs.tlog import read_tlog
 
-        return read_tlog(path)
+        return read_tlog(path, progress=progress)
     from tiltquad_px4.logs.mcaplog import read_mcap
 
     return read_mcap(path)

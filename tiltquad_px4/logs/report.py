@@ -5,6 +5,7 @@ from __future__ import annotations
 import html
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -263,15 +264,15 @@ def warm_up(tlogs: bool = False) -> None:
         mavutil.set_dialect("ardupilotmega")
 
 
-def report_one(path: Path, out_dir: Path, plots: bool = True,
-               tiltquad: bool | None = None) -> dict[str, Any]:
+def report_one(path: Path, out_dir: Path, plots: bool = True, tiltquad: bool | None = None,
+               progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """Read, analyse and write ``out_dir/report.html`` and ``out_dir/metrics.json``.
 
     Returns the metrics (JSON-ready). Raises UserError for unreadable logs.
     """
     from tiltquad_px4.logs import load_log
 
-    log = load_log(path)
+    log = load_log(path, progress=progress)
     if tiltquad is not None:
         apply_naming(log, tiltquad)
     an = analyse(log)

@@ -13,6 +13,7 @@ import io
 import math
 import struct
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -71,8 +72,8 @@ def scan_tlog(buf: bytes) -> tuple[int, str, np.ndarray]:
     return pos, reason, np.asarray(times, dtype=np.int64)
 
 
-def read_tlog(path: Path) -> FlightLog:
-    """Read a MAVLink tlog.
+def read_tlog(path: Path, progress: Callable[[float], None] | None = None) -> FlightLog:
+    """Read a MAVLink tlog; ``progress(fraction)`` is called now and then while reading.
 
     Raises
     ------
@@ -102,7 +103,14 @@ def read_tlog(path: Path) -> FlightLog:
     vehicle_sys = None
     prev_t = -math.inf
     backwards: list[float] = []
+    n_read = 0
+    size = max(len(buf), 1)
     while True:
+        n_read += 1
+        if progress is not None and n_read % 2000 == 0:
+            fh = getattr(mlog, "f", None)
+            if fh is not None:
+                progress(min(1.0, fh.tell() / size))
         try:
             with contextlib.redirect_stdout(sink):
                 m = mlog.recv_msg()
