@@ -423,5 +423,47 @@ def analyse(log: FlightLog) -> Analysis:
     m["vibration"] = _spectrum(log, window, series)
     if not m["vibration"]:
         missing.append("vibration spectrum: no gyro/accelerometer data")
+    m["estimation"] = _estimation(log, window)
+    m["lockstep"] = _lockstep(log)
     m["missing"] = missing
     return Analysis(metrics=m, window=window, series=series, missing=missing)
+
+
+def _estimation(log: FlightLog, window) -> dict[str, Any]:
+    """Estimate against the simulation's truth, per angle in degrees (recordings only)."""
+    if not log.has("attitude", "truth_attitude"):
+        return {}
+    e, tr = log.signals["attitude"], log.signals["truth_attitude"]
+    if e.source == tr.source:
+        return {}
+    out: dict[str, Any] = {}
+    inside = _mask(e.t, window)
+    deg = 180.0 / math.pi
+    for ax in AXES:
+        ref = mt.resample(tr.t, tr.column(ax), e.t, angle=ax == "yaw")
+        err = mt.tracking_error(ref[inside], e.column(ax)[inside], angle=ax == "yaw")
+        st = mt.error_stats(err)
+        out[ax] = {"rmse_deg": st.rmse * deg, "mean_abs_deg": st.mean_abs * deg,
+                   "max_abs_deg": st.max_abs * deg, "samples": st.n}
+    return out
+
+
+def _lockstep(log: FlightLog) -> dict[str, Any]:
+    """Lockstep statistics of a bridge run: steps, simulated time, waiting for PX4."""
+    if not log.has("lockstep"):
+        return {}
+    s = log.signals["lockstep"]
+    out: dict[str, Any] = {"messages": len(s)}
+    if "step" in s.columns:
+        out["steps"] = float(np.nanmax(s.column("step")))
+    if "sim_time_us" in s.columns:
+        out["sim_time_s"] = float(np.nanmax(s.column("sim_time_us"))) / 1e6
+    if "wall_wait_s" in s.columns:
+        w = s.column("wall_wait_s")
+        w = w[np.isfinite(w)]
+        if w.size:
+            out.update(wall_wait_mean_s=float(w.mean()), wall_wait_max_s=float(w.max()),
+                       wall_wait_total_s=float(w.sum()))
+    if "replies" in s.columns:
+        out["replies"] = float(np.nansum(s.column("replies")))
+    return out

@@ -106,6 +106,13 @@ def read_mcap(path: Path) -> FlightLog:
         if "accel" in d:
             log.add("accel", t("/sensors/imu"), d["accel"], ("x", "y", "z"), "m/s^2",
                     "/sensors/imu accel")
+    if "/bridge/lockstep" in rec:
+        d = rec["/bridge/lockstep"]
+        cols = tuple(c for c in ("step", "sim_time_us", "wall_wait_s", "replies") if c in d)
+        if cols:
+            log.add("lockstep", t("/bridge/lockstep"),
+                    np.column_stack([d[c].astype(float) for c in cols]), cols, "",
+                    "/bridge/lockstep")
     if "/px4/actuator_controls" in rec and "controls" in rec["/px4/actuator_controls"]:
         d = rec["/px4/actuator_controls"]
         c = d["controls"]

@@ -229,6 +229,18 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
             parts.append(_Plot("spectrum", "vibration spectrum", psds))
     else:
         parts.append("<p class='muted'>No gyro/accelerometer data.</p>")
+    if m["estimation"] or m["lockstep"]:
+        parts.append("<h2>Simulation and bridge</h2>")
+        if m["estimation"]:
+            parts.append("<p>Estimate against the simulation's truth over the window:</p>")
+            parts.append(_table(["angle", "RMSE [deg]", "mean |error| [deg]",
+                                 "max |error| [deg]", "samples"],
+                                [[ax, d["rmse_deg"], d["mean_abs_deg"], d["max_abs_deg"],
+                                  d["samples"]] for ax, d in m["estimation"].items()]))
+        if m["lockstep"]:
+            parts.append("<p>Lockstep with PX4:</p>")
+            parts.append(_table(["quantity", "value"], [[k, v] for k, v in
+                                                        m["lockstep"].items()]))
     parts.append("<h2>8. Logged messages</h2>")
     if log.messages:
         rows = [[f"{t:.3f}", lvl, txt] for t, lvl, txt in log.messages[:500]]
