@@ -9,7 +9,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from tiltquad_px4.errors import UserError
 
@@ -174,24 +174,34 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 # -- report ----------------------------------------------------------------------------------
-def _report_worker(job: tuple[str, str, bool, bool | None, bool]) -> tuple[str, Any, str | None,
-                                                                           float]:
+class ReportJob(NamedTuple):
+    """One log of ``log report`` (picklable, for the worker processes)."""
+
+    path: str
+    out: str
+    plots: bool
+    tiltquad: bool | None
+    strict: bool
+    progress: bool = False
+
+
+def _report_worker(job: ReportJob) -> tuple[str, Any, str | None, float]:
     """Process-pool worker: one log's report; user errors come back as text."""
     from tiltquad_px4.logs.report import report_one
 
-    path, out, plots, tiltquad, strict = job[:5]
-    progress = _progress_printer(path) if len(job) > 5 and job[5] else None
+    progress = _progress_printer(job.path) if job.progress else None
     t0 = time.perf_counter()
     try:
-        m = report_one(Path(path), Path(out), plots=plots, tiltquad=tiltquad, progress=progress)
-        if strict and m["missing"]:
-            return path, m, f"{path}: missing topics: " + "; ".join(m["missing"]), \
+        m = report_one(Path(job.path), Path(job.out), plots=job.plots, tiltquad=job.tiltquad,
+                       progress=progress)
+        if job.strict and m["missing"]:
+            return job.path, m, f"{job.path}: missing topics: " + "; ".join(m["missing"]), \
                 time.perf_counter() - t0
-        return path, m, None, time.perf_counter() - t0
+        return job.path, m, None, time.perf_counter() - t0
     except UserError as exc:
-        return path, None, str(exc), time.perf_counter() - t0
+        return job.path, None, str(exc), time.perf_counter() - t0
     except Exception as exc:  # a bug on one file must not stop a batch
-        return path, None, f"{path}: internal error {type(exc).__name__}: {exc}", \
+        return job.path, None, f"{job.path}: internal error {type(exc).__name__}: {exc}", \
             time.perf_counter() - t0
 
 
@@ -228,7 +238,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     single = len(files) == 1 and not args.files[0].is_dir()
     plots = not args.no_plots
     if single:
-        job = (str(files[0]), str(out), plots, args.tiltquad, args.strict, True)
+        job = ReportJob(str(files[0]), str(out), plots, args.tiltquad, args.strict, True)
         print(f"[1/1] {files[0]} ...", file=sys.stderr, flush=True)
         path, m, err, dt = _report_worker(job)
         if err is not None:
@@ -238,7 +248,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(_summary([summary_row(files[0].name, m)]))
         return 0
     names = _unique_names(files)
-    jobs = [(str(f), str(out / n), plots, args.tiltquad, args.strict)
+    jobs = [ReportJob(str(f), str(out / n), plots, args.tiltquad, args.strict)
             for f, n in zip(files, names, strict=True)]
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:
