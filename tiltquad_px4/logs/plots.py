@@ -260,16 +260,17 @@ class Canvas:
         return out
 
 
-@functools.lru_cache(maxsize=1)
 def _font():
-    """matplotlib's default sans-serif face as an FT2Font (created on first use)."""
-    from matplotlib import font_manager, ft2font
+    """matplotlib's default sans-serif face, from matplotlib's own font cache (which is
+    cleared in a forked child: an FT2Font shares its file offset with the parent's)."""
+    from matplotlib import font_manager
 
-    return ft2font.FT2Font(font_manager.findfont(font_manager.FontProperties()))
+    return font_manager.get_font(font_manager.findfont(font_manager.FontProperties()))
 
 
 @functools.lru_cache(maxsize=4096)
 def _glyphs(s: str, size: float) -> np.ndarray:
+    # the cache holds plain arrays, safe to inherit across fork
     """Anti-aliased coverage bitmap (uint8, rows top-down) of a string, via matplotlib's
     FreeType wrapper. Labels are rasterised once and composited with numpy: matplotlib's Text
     artists would cost about 1 ms each."""

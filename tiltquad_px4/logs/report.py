@@ -267,9 +267,6 @@ def warm_up(tlogs: bool = False) -> None:
     import pyulog  # noqa: F401
     import scipy.signal  # noqa: F401
 
-    from tiltquad_px4.logs import plots
-
-    plots._font()
     if tlogs:
         from pymavlink import mavutil
 
