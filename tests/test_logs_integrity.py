@@ -185,3 +185,36 @@ def test_unfinished_recording_is_reported_truncated(tmp_path):
     log = load_log(path)
     assert log.integrity.truncated
     assert log.integrity.good_until_s == pytest.approx(29.99)
+
+
+@pytest.mark.parametrize("name", [NEW, "mavlink_log__tlog_data_0.tlog", "rosbag2__talker.mcap"])
+def test_random_damage_never_crashes(tmp_path, shared_dir, name):
+    """Cuts, inserted garbage and deleted stretches: a report or a UserError, nothing else."""
+    from tiltquad_px4.errors import UserError
+    from tiltquad_px4.logs.analysis import analyse
+    from tiltquad_px4.logs.report import render_report
+
+    raw = (shared_dir / "data" / "logs" / name).read_bytes()
+    rng = np.random.default_rng(7)
+    outcomes = {"report": 0, "user error": 0}
+    for k in range(12):
+        b = bytearray(raw)
+        p = int(rng.integers(0, len(b)))
+        if k % 3 == 0:
+            b = b[:p]
+        elif k % 3 == 1:
+            b[p:p] = rng.integers(0, 256, size=int(rng.integers(1, 64)), dtype=np.uint8).tobytes()
+        else:
+            del b[p:p + int(rng.integers(1, 400))]
+        path = tmp_path / f"damaged{k}{name[name.rindex('.'):]}"
+        path.write_bytes(bytes(b))
+        try:
+            log = load_log(path)
+            render_report(log, analyse(log), plots=False)
+            outcomes["report"] += 1
+            if k % 3 == 0:                  # a cut file is always recognised as damaged
+                assert log.integrity.truncated, (name, p)
+        except UserError as exc:
+            assert str(path) in str(exc)
+            outcomes["user error"] += 1
+    assert outcomes["report"] > 0
