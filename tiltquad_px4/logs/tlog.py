@@ -29,6 +29,8 @@ from tiltquad_px4.logs.model import (
 from tiltquad_px4.logs.ulog import MAV_TYPES, _mask_nonzero_channels, is_tiltquad_airframe
 
 _AUTOPILOTS = {3: "ArduPilot", 12: "PX4"}
+#: record times come from the ground station's clock; smaller steps back are clock noise
+BACKWARDS_TOLERANCE_S = 0.5
 _SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 
 
@@ -123,7 +125,7 @@ def read_tlog(path: Path, progress: Callable[[float], None] | None = None) -> Fl
         if typ == "BAD_DATA":
             bad += 1
             continue
-        if t < prev_t:
+        if t < prev_t - BACKWARDS_TOLERANCE_S:
             backwards.append(prev_t)
         prev_t = max(prev_t, t)
         counts[typ] += 1

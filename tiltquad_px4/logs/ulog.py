@@ -61,18 +61,21 @@ def is_tiltquad_airframe(params: dict) -> bool:
             and int(params.get("CA_SV_CS_COUNT", -1)) == 4)
 
 
-def _mask_nonzero_channels(values: np.ndarray) -> list[int]:
-    """Channels that carry something: not all zero/NaN, and not constant for the whole log
-    when other channels vary (a disabled output sits at its disarmed value)."""
-    used, varying = [], []
+def _mask_nonzero_channels(values: np.ndarray, disarmed: float | None = None) -> list[int]:
+    """Channels that carry something: not all zero/NaN, and not parked for the whole log at
+    a disarmed-style value (<= 950 us, or the channel's disarmed value if given), which is
+    where PX4 keeps outputs that have no function."""
+    used = []
     for k in range(values.shape[1]):
         col = values[:, k]
         fin = col[np.isfinite(col)]
-        if fin.size and np.any(fin != 0):
-            used.append(k)
-            if fin.max() > fin.min():
-                varying.append(k)
-    return varying if varying else used
+        if not fin.size or not np.any(fin != 0):
+            continue
+        if fin.max() == fin.min() and (fin[0] <= 950 or (disarmed is not None
+                                                         and fin[0] == disarmed)):
+            continue
+        used.append(k)
+    return used
 
 
 def read_ulog(path: Path, full: bool = False) -> FlightLog:
