@@ -92,3 +92,31 @@ def test_px4_tlog_metrics_against_the_written_values(px4_tlog):
     steps = [s for s in m["steps"] if s["signal"] == "roll"]
     assert [round(s["t_step_s"], 3) for s in steps] == [5.001, 10.001]
     assert steps[0]["reference"] == pytest.approx(10.0, abs=1e-4)
+
+
+def test_quaternion_attitude_and_actuator_output_status(tmp_path):
+    """Without ATTITUDE and SERVO_OUTPUT_RAW: ATTITUDE_QUATERNION and ACTUATOR_OUTPUT_STATUS."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frames = []
+    for i in range(200):
+        t = 1_700_000_000.0 + 0.05 * i
+        stamp = struct.pack(">Q", int(round(t * 1e6)))
+        frames.append(stamp + mavlink.MAVLink_heartbeat_message(2, 12, 129, 0, 4, 3).pack(mav))
+        q = _euler_to_q(0.1, -0.2, 3.0)
+        frames.append(stamp + mavlink.MAVLink_attitude_quaternion_message(
+            i * 50, *q, 0.01, 0.02, 0.03).pack(mav))
+        frames.append(stamp + mavlink.MAVLink_actuator_output_status_message(
+            i * 50000, 4, [1100.0 + i, 1200.0, 1300.0, 1400.0] + [0.0] * 28).pack(mav))
+    path = tmp_path / "q.tlog"
+    path.write_bytes(b"".join(frames))
+    log = load_log(path)
+    att = log.signals["attitude"]
+    assert att.source == "ATTITUDE_QUATERNION"
+    np.testing.assert_allclose(att.values[0], [0.1, -0.2, 3.0], atol=1e-6)
+    np.testing.assert_allclose(log.signals["rates"].values[0], [0.01, 0.02, 0.03], rtol=1e-6)
+    assert log.signals["outputs"].source.startswith("ACTUATOR_OUTPUT_STATUS")
+    m = analyse(log).metrics
+    assert m["actuators"][0]["mean_us"] == pytest.approx(1100 + 199 / 2)
+    assert m["actuators"][3]["max_us"] == 1400.0
