@@ -101,7 +101,8 @@ def main() -> int:
                                 "--out", str(out / f"batch{jobs}"), "--jobs", str(jobs)],
                                check=True, env=env, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
-                print(f"batch of {len(list(logs.glob('*.*'))) - 1} shared logs, --jobs {jobs}: "
+                n_logs = sum(1 for p in logs.iterdir() if p.suffix in (".ulg", ".tlog", ".mcap"))
+                print(f"batch of {n_logs} shared logs, --jobs {jobs}: "
                       f"{time.perf_counter() - t0:.2f} s")
     return 0 if ratio <= TARGET_RATIO else 1
 
