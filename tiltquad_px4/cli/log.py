@@ -218,6 +218,13 @@ def _progress_printer(path: str):
     return show
 
 
+def _size(path: str) -> int:
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
+
+
 def _unique_names(paths: list[Path]) -> list[str]:
     names: list[str] = []
     seen: dict[str, int] = {}
@@ -274,7 +281,9 @@ def cmd_report(args: argparse.Namespace) -> int:
         except ValueError:
             ctx = mp.get_context()
         pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
-        futures = [pool.submit(_report_worker, j) for j in jobs]
+        # largest files first, so no worker is left alone with a big file at the end
+        order = sorted(jobs, key=lambda j: -_size(j.path))
+        futures = [pool.submit(_report_worker, j) for j in order]
         iterator = (f.result() for f in as_completed(futures))
     try:
         for path, m, err, dt in iterator:
