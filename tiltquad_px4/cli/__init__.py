@@ -20,6 +20,7 @@ GROUPS = [
     "control",
     "sim",
     "demo",
+    "log",
 ]
 
 

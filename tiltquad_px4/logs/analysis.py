@@ -108,12 +108,13 @@ def segmentation(log: FlightLog) -> dict[str, Any]:
 
 def analysis_window(log: FlightLog, seg: dict[str, Any]) -> tuple[list[tuple[float, float]], str]:
     """The armed intervals (or the whole log), cut where good data ends."""
-    if "armed" in log.signals:
+    if "armed" in log.signals and seg["armed"]:
         win = [(a, b) for a, b in seg["armed"]]
         kind = "armed"
     else:
-        win = [(0.0, float(log.duration_s))]
-        kind = "all"
+        start = min((float(s.t[0]) for s in log.signals.values() if len(s)), default=0.0)
+        win = [(min(start, 0.0), float(log.duration_s))]
+        kind = "all" if "armed" not in log.signals else "all (never armed)"
     g = log.integrity.good_until_s
     if math.isfinite(g):
         win = [(a, min(b, g)) for a, b in win if a < g]
@@ -152,6 +153,7 @@ def _steps(log: FlightLog, window) -> list[dict[str, Any]]:
         return out
     e, s = log.signals["attitude"], log.signals["attitude_setpoint"]
     deg = 180.0 / math.pi
+    found: list[tuple[str, mt.Step]] = []
     for ax in AXES:
         ts, xs = s.t, s.column(ax)
         keep = _mask(ts, window) & np.isfinite(xs)
@@ -160,16 +162,22 @@ def _steps(log: FlightLog, window) -> list[dict[str, Any]]:
         steps = mt.detect_steps(ts[keep], xs[keep], min_step=math.radians(STEP_MIN_DEG[ax]),
                                 max_transition_s=0.3, min_hold_s=0.5, hold_tolerance=0.1,
                                 angle=ax == "yaw")
-        for st in steps:
-            r = mt.step_response(e.t, e.column(ax), st.t_s, st.initial, st.final,
-                                 t_end=st.t_end_s, angle=ax == "yaw")
-            d = r.to_dict(ax)
-            for k in ("initial", "reference", "steady_state_error"):
-                if d[k] is not None:
-                    d[k] = float(d[k]) * deg
-            d["unit"] = "deg"
-            d["window_end_s"] = st.t_end_s
-            out.append(d)
+        found.extend((ax, st) for st in steps)
+    starts = sorted(st.t_s for _, st in found)
+    for ax, st in found:
+        # a step's window ends at the next step of any axis (or the end of its own hold)
+        later = [t for t in starts if t > st.t_s]
+        t_end = min(st.t_end_s, later[0]) if later else st.t_end_s
+        st = mt.Step(st.t_s, t_end, st.initial, st.final)
+        r = mt.step_response(e.t, e.column(ax), st.t_s, st.initial, st.final,
+                             t_end=st.t_end_s, angle=ax == "yaw")
+        d = r.to_dict(ax)
+        for k in ("initial", "reference", "steady_state_error"):
+            if d[k] is not None:
+                d[k] = float(d[k]) * deg
+        d["unit"] = "deg"
+        d["window_end_s"] = st.t_end_s
+        out.append(d)
     out.sort(key=lambda d: d["t_step_s"])
     return out
 
@@ -279,6 +287,11 @@ def _commands(log: FlightLog) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     if log.has("thrust_setpoint"):
         s = log.signals["thrust_setpoint"]
         cmds["thrust_sp"] = (s.t, s.values.ravel())
+    if not cmds and log.has("rates"):
+        # no command recorded (e.g. a simulation recording): the measured body rates
+        s = log.signals["rates"]
+        for ax, c in zip(AXES, RATE_AXES, strict=True):
+            cmds[f"{ax}_rate"] = (s.t, s.column(c))
     return cmds
 
 
@@ -309,9 +322,10 @@ def _correlations(log: FlightLog, window) -> tuple[dict[str, dict[str, float | N
                          for k, (tc, xc) in cmds.items()}
     carriers: dict[str, list[dict[str, Any]]] = {}
     for ax in (*AXES, "thrust"):
-        key = f"{ax}_torque_sp" if f"{ax}_torque_sp" in cmds else (
-            f"{ax}_rate_sp" if ax != "thrust" else "thrust_sp")
-        if key not in cmds:
+        keys = [f"{ax}_torque_sp", f"{ax}_rate_sp", f"{ax}_rate"] if ax != "thrust" \
+            else ["thrust_sp"]
+        key = next((k for k in keys if k in cmds), None)
+        if key is None:
             continue
         rows = [{"name": nm, "correlation": c[key]} for nm, c in corr.items()
                 if c.get(key) is not None and abs(c[key]) >= 0.5]
@@ -409,5 +423,47 @@ def analyse(log: FlightLog) -> Analysis:
     m["vibration"] = _spectrum(log, window, series)
     if not m["vibration"]:
         missing.append("vibration spectrum: no gyro/accelerometer data")
+    m["estimation"] = _estimation(log, window)
+    m["lockstep"] = _lockstep(log)
     m["missing"] = missing
     return Analysis(metrics=m, window=window, series=series, missing=missing)
+
+
+def _estimation(log: FlightLog, window) -> dict[str, Any]:
+    """Estimate against the simulation's truth, per angle in degrees (recordings only)."""
+    if not log.has("attitude", "truth_attitude"):
+        return {}
+    e, tr = log.signals["attitude"], log.signals["truth_attitude"]
+    if e.source == tr.source:
+        return {}
+    out: dict[str, Any] = {}
+    inside = _mask(e.t, window)
+    deg = 180.0 / math.pi
+    for ax in AXES:
+        ref = mt.resample(tr.t, tr.column(ax), e.t, angle=ax == "yaw")
+        err = mt.tracking_error(ref[inside], e.column(ax)[inside], angle=ax == "yaw")
+        st = mt.error_stats(err)
+        out[ax] = {"rmse_deg": st.rmse * deg, "mean_abs_deg": st.mean_abs * deg,
+                   "max_abs_deg": st.max_abs * deg, "samples": st.n}
+    return out
+
+
+def _lockstep(log: FlightLog) -> dict[str, Any]:
+    """Lockstep statistics of a bridge run: steps, simulated time, waiting for PX4."""
+    if not log.has("lockstep"):
+        return {}
+    s = log.signals["lockstep"]
+    out: dict[str, Any] = {"messages": len(s)}
+    if "step" in s.columns:
+        out["steps"] = float(np.nanmax(s.column("step")))
+    if "sim_time_us" in s.columns:
+        out["sim_time_s"] = float(np.nanmax(s.column("sim_time_us"))) / 1e6
+    if "wall_wait_s" in s.columns:
+        w = s.column("wall_wait_s")
+        w = w[np.isfinite(w)]
+        if w.size:
+            out.update(wall_wait_mean_s=float(w.mean()), wall_wait_max_s=float(w.max()),
+                       wall_wait_total_s=float(w.sum()))
+    if "replies" in s.columns:
+        out["replies"] = float(np.nansum(s.column("replies")))
+    return out

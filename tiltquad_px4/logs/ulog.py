@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 from pathlib import Path
 
 import numpy as np
@@ -40,32 +39,43 @@ MAV_TYPES = {1: "fixed-wing", 2: "quadrotor", 3: "coaxial", 4: "helicopter", 13:
              20: "vtol (tailsitter quad)", 21: "vtol (tiltrotor)", 22: "vtol (fixed rotor)",
              10: "ground rover", 12: "submarine"}
 
-#: SYS_AUTOSTART of the public tilt-quadrotor airframe (PX4 PR #9496)
-TILTQUAD_AUTOSTART = frozenset({4100})
+def tiltquad_autostarts() -> frozenset[int]:
+    """SYS_AUTOSTART numbers of our airframes: the public Tilt-Quadrotor (4100, PX4 PR #9496,
+    also what the legacy generator writes) and the generator's modern one (14100)."""
+    try:
+        from tiltquad_px4.px4.generate import LEGACY_AUTOSTART, MODERN_AUTOSTART
+
+        return frozenset({LEGACY_AUTOSTART, MODERN_AUTOSTART})
+    except ImportError:  # generator not installed: its documented numbers
+        return frozenset({4100, 14100})
 
 
 def is_tiltquad_airframe(params: dict) -> bool:
-    """Our airframe: SYS_AUTOSTART 4100, or a control-allocation setup with 4 rotors and the 4
-    servos as torque control surfaces (what the project's airframe generator writes)."""
-    if int(params.get("SYS_AUTOSTART", 0) or 0) in TILTQUAD_AUTOSTART:
+    """Our airframe: SYS_AUTOSTART 4100 or 14100, or a Custom control allocation
+    (CA_AIRFRAME 9) with 4 rotors and 4 servos as torque control surfaces, which is what the
+    project's airframe generator writes."""
+    if int(params.get("SYS_AUTOSTART", 0) or 0) in tiltquad_autostarts():
         return True
-    return (int(params.get("CA_ROTOR_COUNT", -1)) == 4
-            and int(params.get("CA_SV_CS_COUNT", -1)) == 4
-            and int(params.get("CA_AIRFRAME", -1)) in (0, 11))
+    return (int(params.get("CA_AIRFRAME", -1)) == 9
+            and int(params.get("CA_ROTOR_COUNT", -1)) == 4
+            and int(params.get("CA_SV_CS_COUNT", -1)) == 4)
 
 
-def _mask_nonzero_channels(values: np.ndarray) -> list[int]:
-    """Channels that carry something: not all zero/NaN, and not constant for the whole log
-    when other channels vary (a disabled output sits at its disarmed value)."""
-    used, varying = [], []
+def _mask_nonzero_channels(values: np.ndarray, disarmed: float | None = None) -> list[int]:
+    """Channels that carry something: not all zero/NaN, and not parked for the whole log at
+    a disarmed-style value (<= 950 us, or the channel's disarmed value if given), which is
+    where PX4 keeps outputs that have no function."""
+    used = []
     for k in range(values.shape[1]):
         col = values[:, k]
         fin = col[np.isfinite(col)]
-        if fin.size and np.any(fin != 0):
-            used.append(k)
-            if fin.max() > fin.min():
-                varying.append(k)
-    return varying if varying else used
+        if not fin.size or not np.any(fin != 0):
+            continue
+        if fin.max() == fin.min() and (fin[0] <= 950 or (disarmed is not None
+                                                         and fin[0] == disarmed)):
+            continue
+        used.append(k)
+    return used
 
 
 def read_ulog(path: Path, full: bool = False) -> FlightLog:
@@ -102,6 +112,10 @@ def read_ulog(path: Path, full: bool = False) -> FlightLog:
     except Exception as exc:  # pyulog raises assorted errors on a damaged header
         raise UserError(f"{path}: cannot read ULog header/definitions "
                         f"({type(exc).__name__}: {exc}); the file is damaged or cut") from exc
+    if scan.data_times.size == 0:
+        where = f" ({scan.stop_reason})" if scan.stop_reason else ""
+        raise UserError(f"{path}: ULog holds no logged data: no topic sample after the header "
+                        f"and definitions{where}; the file is empty or cut before its data")
     log = FlightLog(path=path, format="ulog")
     t0 = int(ulog.start_timestamp)
     log.start_time_us = t0
@@ -261,8 +275,6 @@ def read_ulog(path: Path, full: bool = False) -> FlightLog:
     if ulog.dropouts:
         total = sum(d.duration for d in ulog.dropouts)
         integ.notes.append(f"logger dropouts: {len(ulog.dropouts)} ({total} ms in total)")
-    if not log.signals and not math.isnan(log.duration_s) and scan.data_times.size == 0:
-        integ.flag("no data messages in the file", t_s=0.0, truncated=True)
     return log
 
 
