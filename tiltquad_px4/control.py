@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
+from tiltquad_px4.errors import UserError
+
 #: sub-state indices into the 12-state vector
 ATTITUDE_STATES = (0, 1, 2, 6, 7, 8)
 ALTITUDE_STATES = (5, 11)
@@ -77,8 +79,8 @@ THESIS_BRYSON = LqrWeights(
 #: the pitch loop 5 dB of gain margin (4.3.2: 0.7 dB) and it limit-cycles at about 1.2 Hz.
 #: Lower rate weights and higher angle weights keep the bandwidth and give > 60 deg / 11 dB.
 TUNED = LqrWeights(
-    q_att=(200, 200, 450, 8000, 8000, 2000), q_alt=(200, 1000),
-    q_pos=(2500, 2500, 3500, 3500), r_att=0.1, r_alt=0.1, r_pos=0.1,
+    q_att=(200, 200, 1500, 8000, 8000, 8000), q_alt=(200, 1000),
+    q_pos=(8000, 8000, 3500, 3500), r_att=0.1, r_alt=0.1, r_pos=0.1,
     source="retuned from eq. 4.5.1 for margins with actuator lag and 40 Hz sampling")
 
 WEIGHT_SETS = {
@@ -152,6 +154,15 @@ def design_lqr(A: np.ndarray, B: np.ndarray, weights: LqrWeights = THESIS_WITH_E
                                ("position", POSITION_STATES, weights.q_pos, weights.r_pos)):
         idx = list(states)
         As, Bs = A[np.ix_(idx, idx)], B[idx, :]
+        n = len(idx)
+        ctrb = np.hstack([np.linalg.matrix_power(As, k) @ Bs for k in range(n)])
+        rank = int(np.linalg.matrix_rank(ctrb, tol=1e-9 * max(1.0, float(np.abs(ctrb).max()))))
+        if rank < n:
+            names = " ".join(STATE_NAMES[i] for i in states)
+            raise UserError(
+                f"the {name} LQR needs every one of its states ({names}) controllable by the "
+                f"actuators at hover, but the controllability rank is {rank} < {n} (e.g. no "
+                "lateral force); use --controller cascade for this vehicle")
         Q, R = np.diag(np.asarray(q, dtype=float)), r * np.eye(m)
         K, _, poles = lqr(As, Bs, Q, R)
         subs.append(SubDesign(name, tuple(states), Q, R, K, poles))
@@ -277,15 +288,15 @@ class CascadeGains:
     Altitude: vz setpoint = z_p (z_sp - z); thrust = hover + vz_p e_vz + vz_i int(e_vz).
     """
 
-    att_p: tuple[float, float, float] = (5.0, 5.0, 2.5)
+    att_p: tuple[float, float, float] = (3.0, 3.0, 3.0)
     rate_max: tuple[float, float, float] = (3.5, 3.5, 3.5)
-    rate_p: tuple[float, float, float] = (0.06, 0.08, 0.12)
-    rate_i: tuple[float, float, float] = (0.05, 0.05, 0.05)
-    rate_d: tuple[float, float, float] = (0.002, 0.002, 0.0)
+    rate_p: tuple[float, float, float] = (0.04, 0.03, 0.15)
+    rate_i: tuple[float, float, float] = (0.02, 0.015, 0.1)
+    rate_d: tuple[float, float, float] = (0.0005, 0.0004, 0.0)
     rate_int_limit: float = 0.3
     z_p: float = 1.5
-    vz_p: float = 0.25
-    vz_i: float = 0.1
+    vz_p: float = 0.08
+    vz_i: float = 0.03
     vz_max: float = 2.0
     hover_thrust: float = 0.5
 

@@ -17,7 +17,11 @@ from tiltquad_px4.errors import UserError
 GROUPS = [
     "model",
     "mixer",
+    "control",
+    "sim",
     "sitl",
+    "demo",
+    "log",
 ]
 
 

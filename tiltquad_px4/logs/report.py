@@ -5,11 +5,13 @@ from __future__ import annotations
 import html
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tiltquad_px4.errors import UserError
 from tiltquad_px4.logs.analysis import AXES, Analysis, analyse
 from tiltquad_px4.logs.model import FlightLog
 
@@ -96,9 +98,24 @@ def _output_groups(log: FlightLog) -> list[tuple[str, list[int]]]:
     return [("outputs", list(range(len(names))))]
 
 
+def render_figures(jobs: list[tuple[str, tuple, dict]]) -> list[str]:
+    """Draw plot jobs ``(figure kind, args, kwargs)`` on one canvas; base64 PNGs in order."""
+    from tiltquad_px4.logs import plots as pl
+
+    return pl.render(jobs)
+
+
 def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
     """The HTML text of one log's report (one section per analysis)."""
-    from tiltquad_px4.logs import plots as pl
+    jobs: list[tuple[str, tuple, dict]] = []
+
+    class _Plot:
+        """Placeholder replaced by the rendered figure once all jobs have run."""
+
+        def __init__(self, name: str, alt: str, *args: Any, **kw: Any) -> None:
+            self.index = len(jobs)
+            self.alt = alt
+            jobs.append((name, args, kw))
 
     m = an.metrics
     s = an.series
@@ -130,10 +147,9 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                             [[ax, d["rmse_deg"], d["max_abs_error_deg"], d["mean_abs_error_deg"],
                               d["lag_s"], d["samples"]] for ax, d in m["attitude"].items()]))
         if plots:
-            parts.append(_img(pl.tracking_figure(s["attitude"], AXES, AXES, 180 / math.pi,
-                                                 "deg", an.window, segments=seg,
-                                                 angle_wrap=(False, False, True)),
-                              "attitude tracking"))
+            parts.append(_Plot("tracking", "attitude tracking", s["attitude"], AXES,
+                               AXES, 180 / math.pi, "deg", an.window, segments=seg,
+                               angle_wrap=(False, False, True)))
     else:
         parts.append("<p class='muted'>No attitude and attitude setpoint in this log.</p>")
     parts.append("<h2>3. Step responses</h2>")
@@ -145,7 +161,7 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                               d["steady_state_error"]] for d in m["steps"]]))
         if plots:
             e = log.signals["attitude"]
-            parts.append(_img(pl.steps_figure(e.t, e.values, m["steps"], AXES), "steps"))
+            parts.append(_Plot("steps", "steps", e.t, e.values, m["steps"], AXES))
     else:
         parts.append("<p class='muted'>No step found in the attitude setpoints "
                      "(steps of at least 3 deg roll/pitch or 10 deg yaw, held 0.5 s).</p>")
@@ -157,10 +173,9 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                               d["mean_abs_error_deg_s"], d["lag_s"], d["samples"]]
                              for ax, d in m["rates"].items()]))
         if plots:
-            parts.append(_img(pl.tracking_figure(s["rates"], ("p", "q", "r"),
-                                                 ("roll rate", "pitch rate", "yaw rate"),
-                                                 180 / math.pi, "deg/s", an.window),
-                              "rate tracking"))
+            parts.append(_Plot("tracking", "rate tracking", s["rates"], ("p", "q", "r"),
+                               ("roll rate", "pitch rate", "yaw rate"), 180 / math.pi,
+                               "deg/s", an.window))
     else:
         parts.append("<p class='muted'>No angular rates and rate setpoints in this log.</p>")
     parts.append("<h2>5. Actuator outputs</h2>")
@@ -181,8 +196,8 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                                 [[" - ".join(d["pair"]), d["mean_difference_us"],
                                   d["relative_pct"]] for d in m["imbalance"]]))
         if plots:
-            parts.append(_img(pl.outputs_figure(s["outputs"], an.window, _output_groups(log)),
-                              "actuator outputs"))
+            parts.append(_Plot("outputs", "actuator outputs", s["outputs"], an.window,
+                               _output_groups(log)))
     else:
         parts.append("<p class='muted'>No actuator outputs in this log.</p>")
     parts.append("<h2>6. Which actuators carry each axis</h2>")
@@ -211,9 +226,21 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                 rows.append([f"{n} {ax}", d["sample_rate_hz"], p["peak_hz"], p["rms"], d["unit"]])
         parts.append(_table(["sensor", "rate [Hz]", "peak above 2 Hz [Hz]", "RMS", "unit"], rows))
         if plots and psds:
-            parts.append(_img(pl.spectrum_figure(psds), "vibration spectrum"))
+            parts.append(_Plot("spectrum", "vibration spectrum", psds))
     else:
         parts.append("<p class='muted'>No gyro/accelerometer data.</p>")
+    if m["estimation"] or m["lockstep"]:
+        parts.append("<h2>Simulation and bridge</h2>")
+        if m["estimation"]:
+            parts.append("<p>Estimate against the simulation's truth over the window:</p>")
+            parts.append(_table(["angle", "RMSE [deg]", "mean |error| [deg]",
+                                 "max |error| [deg]", "samples"],
+                                [[ax, d["rmse_deg"], d["mean_abs_deg"], d["max_abs_deg"],
+                                  d["samples"]] for ax, d in m["estimation"].items()]))
+        if m["lockstep"]:
+            parts.append("<p>Lockstep with PX4:</p>")
+            parts.append(_table(["quantity", "value"], [[k, v] for k, v in
+                                                        m["lockstep"].items()]))
     parts.append("<h2>8. Logged messages</h2>")
     if log.messages:
         rows = [[f"{t:.3f}", lvl, txt] for t, lvl, txt in log.messages[:500]]
@@ -230,25 +257,42 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                                                 sorted(log.parameters.items())], left=1) +
                      "</details>")
     parts.append("<p class='muted'>Generated by tiltquad-px4 log report.</p></body></html>")
-    return "".join(parts)
+    pngs = render_figures(jobs)
+    return "".join(_img(pngs[p.index], p.alt) if isinstance(p, _Plot) else p for p in parts)
 
 
-def report_one(path: Path, out_dir: Path, plots: bool = True,
-               tiltquad: bool | None = None) -> dict[str, Any]:
+def warm_up(tlogs: bool = False) -> None:
+    """Import the heavy libraries once (before forking batch workers, so they share them)."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import pyulog  # noqa: F401
+    import scipy.signal  # noqa: F401
+
+    if tlogs:
+        from pymavlink import mavutil
+
+        mavutil.set_dialect("ardupilotmega")
+
+
+def report_one(path: Path, out_dir: Path, plots: bool = True, tiltquad: bool | None = None,
+               progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """Read, analyse and write ``out_dir/report.html`` and ``out_dir/metrics.json``.
 
     Returns the metrics (JSON-ready). Raises UserError for unreadable logs.
     """
     from tiltquad_px4.logs import load_log
 
-    log = load_log(path)
+    log = load_log(path, progress=progress)
     if tiltquad is not None:
         apply_naming(log, tiltquad)
     an = analyse(log)
-    out_dir.mkdir(parents=True, exist_ok=True)
     metrics = jsonable(an.metrics)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    (out_dir / "report.html").write_text(render_report(log, an, plots=plots), encoding="utf-8")
+    text = render_report(log, an, plots=plots)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        (out_dir / "report.html").write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"{out_dir}: cannot write the report: {exc.strerror or exc}") from exc
     return metrics
 
 
@@ -314,3 +358,45 @@ def render_index(rows: list[dict[str, Any]], links: dict[str, str]) -> str:
             f"<style>{_CSS}</style></head><body><h1>Flight logs compared</h1>"
             f"<table><tr>{th}</tr>{''.join(body)}</table>"
             "<p class='muted'>Generated by tiltquad-px4 log report.</p></body></html>")
+
+
+def render_compare(logs: list[FlightLog], analyses: list[Analysis], rows: list[dict[str, Any]],
+                   plots: bool = True) -> str:
+    """HTML page comparing two logs: the metric table and overlays of attitude and of the
+    outputs both logs have, each log's time counted from the start of its analysis window."""
+    names = [f"{tag}: {lg.path.name}" for tag, lg in zip("AB", logs, strict=True)]
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Compare "
+             f"{html.escape(logs[0].path.name)} and {html.escape(logs[1].path.name)}</title>"
+             f"<style>{_CSS}</style></head><body><h1>Flight logs compared</h1>"]
+    for nm, an in zip(names, analyses, strict=True):
+        parts.append(f"<p>{html.escape(nm)}</p>{integrity_banner(an.metrics)}")
+    parts.append(_table(["metric", "A", "B", "B - A"],
+                        [[r["metric"], r["a"], r["b"], r["difference"]] for r in rows]))
+    jobs: list[tuple[str, tuple, dict]] = []
+    titles: list[str] = []
+
+    def start(lg: FlightLog, an: Analysis) -> float:
+        return an.window[0][0] if an.window else 0.0
+
+    if plots and all(lg.has("attitude") for lg in logs):
+        curves = []
+        for nm, lg, an in zip(names, logs, analyses, strict=True):
+            sig = lg.signals["attitude"]
+            v = np.degrees(sig.values.copy())
+            v[:, 2] = np.degrees(np.unwrap(sig.values[:, 2]))
+            curves.append((nm, sig.t - start(lg, an), v))
+        jobs.append(("overlay", (curves, AXES, "deg"), {}))
+        titles.append("Attitude")
+    common = [o.name for o in logs[0].outputs if o.name in {x.name for x in logs[1].outputs}]
+    if plots and common:
+        curves = []
+        for nm, lg, an in zip(names, logs, analyses, strict=True):
+            sig = lg.signals["outputs"]
+            idx = [next(o.index for o in lg.outputs if o.name == c) for c in common[:4]]
+            curves.append((nm, sig.t - start(lg, an), sig.values[:, idx]))
+        jobs.append(("overlay", (curves, tuple(common[:4]), "us"), {}))
+        titles.append("Actuator outputs")
+    for title, png in zip(titles, render_figures(jobs), strict=True):
+        parts.append(f"<h2>{title}</h2>{_img(png, title)}")
+    parts.append("<p class='muted'>Generated by tiltquad-px4 log compare.</p></body></html>")
+    return "".join(parts)
