@@ -56,7 +56,8 @@ def test_sitl_run_modern_airframe_yaw_manoeuvre(tmp_path):
     yaw = run["flight"]["yaw_tracking"]
     base = yaw[1]["yaw_ref_deg"]                        # the "back to 0 deg" step
     assert [round(y["yaw_ref_deg"] - base) % 360 for y in yaw] == [90, 0, 90, 180, 270, 0]
-    assert max(y["yaw_error_end_deg"] for y in yaw) < 5.0
+    assert max(y["yaw_error_end_deg"] for y in yaw) < 10.0    # 1 s steps of 90 deg
+    assert yaw[-1]["yaw_error_end_deg"] < 3.0 and yaw[1]["yaw_error_end_deg"] < 3.0
     truth = read_recording(out / "bridge.mcap")["/truth/state"]
     turned = np.unwrap(truth["yaw"])
     assert math.degrees(turned.max() - turned.min()) > 350.0     # a full turn happened

@@ -13,7 +13,11 @@ from __future__ import annotations
 import numpy as np
 
 from tiltquad_px4.dynamics import rotation_matrix
-from tiltquad_px4.estimation import AcceleratedAltitudeKf, QuaternionAttitudeFilter
+from tiltquad_px4.estimation import (
+    AcceleratedAltitudeKf,
+    ComplementaryGains,
+    QuaternionAttitudeFilter,
+)
 
 
 class AxisFilter:
@@ -46,7 +50,11 @@ class StandInEstimator:
     def __init__(self, vehicle) -> None:
         s = vehicle.sensors
         self.g = float(vehicle.gravity)
-        self.attitude = QuaternionAttitudeFilter(self.g, np.asarray(s.magnetometer.field_ned))
+        # a low accelerometer gain: a multicopter flying position loops accelerates sideways,
+        # which would tilt the estimate (PX4's EKF fuses the accelerometer in its model instead)
+        self.attitude = QuaternionAttitudeFilter(
+            self.g, np.asarray(s.magnetometer.field_ned),
+            ComplementaryGains(k_mag=0.6, k_acc=0.3))
         self.attitude_ok = False
         baro_sigma_m = float(s.barometer.noise_rms) * 0.085          # dh/dp near sea level
         self.height = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=0.05, bias_sigma=0.01)
