@@ -252,8 +252,10 @@ class StandInAutopilot:
         vz_override = None
         if self.mode == "takeoff":
             target = -self.takeoff_alt
-            self.pos_sp[2] = max(target, self.pos_sp[2] - self.params.values["MPC_TKO_SPEED"] * dt)
-            if abs(pos[2] - target) < 0.1:
+            # climb at MPC_TKO_SPEED, slowing down over the last metre (a smooth arrival)
+            speed = self.params.values["MPC_TKO_SPEED"] * min(1.0, 0.3 + (pos[2] - target))
+            self.pos_sp[2] = max(target, self.pos_sp[2] - speed * dt)
+            if abs(pos[2] - target) < 0.1 and abs(vel[2]) < 0.15:
                 self.mode = "hold"
                 self.pos_sp[2] = target
                 self.say("Takeoff done: holding")

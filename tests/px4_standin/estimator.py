@@ -57,7 +57,7 @@ class StandInEstimator:
             ComplementaryGains(k_mag=0.6, k_acc=0.3))
         self.attitude_ok = False
         baro_sigma_m = float(s.barometer.noise_rms) * 0.085          # dh/dp near sea level
-        self.height = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=0.05, bias_sigma=0.01)
+        self.height = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=0.01, bias_sigma=0.003)
         self.axes = [AxisFilter(0.35, 0.02), AxisFilter(0.35, 0.02)]
         self.gps_pos_var = np.asarray(s.gps.position_noise, float) ** 2 + 0.05
         self.gps_vel_var = float(s.gps.velocity_noise) ** 2 + 0.01
@@ -96,7 +96,7 @@ class StandInEstimator:
         """Barometric altitude [m AMSL]; the first samples set the reference (home)."""
         if self.baro_ref is None:
             self._baro_init.append(altitude_m)
-            if len(self._baro_init) >= 10:
+            if len(self._baro_init) >= 50:
                 self.baro_ref = float(np.mean(self._baro_init))
             return
         self.height.correct(altitude_m - self.baro_ref)
