@@ -229,7 +229,13 @@ def cmd_run(args) -> int:
             env["PYTHONPATH"] = os.pathsep.join(
                 [str(Path(__file__).resolve().parents[2])] +
                 ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-            return subprocess.call(px4run.netns_command(prefix, argv), env=env)
+            child = subprocess.Popen(px4run.netns_command(prefix, argv), env=env)
+            while True:
+                try:
+                    return child.wait()
+                except KeyboardInterrupt:
+                    # the child got the same Ctrl-C: let it stop PX4, collect the logs
+                    _say("interrupted: waiting for the run to stop PX4 and collect the logs")
         _say(f"NOTE: cannot create a private network namespace ({why}); PX4 runs in this "
              f"machine's network and binds its MAVLink UDP ports (18570+i, 14580+i, ...) on "
              f"0.0.0.0. Use --no-netns to silence this note.")
