@@ -31,6 +31,8 @@ os.environ.setdefault("MAVLINK20", "1")
 #: PX4 custom modes (main << 16 | sub << 24)
 PX4_MODE_HOLD = (4, 3)
 PX4_MODE_OFFBOARD = (6, 0)
+#: PX4 (main mode, sub mode) -> the names the script uses
+PX4_MODES = {(4, 2): "takeoff", (4, 3): "hold", (4, 6): "land", (6, 0): "offboard"}
 #: MAV_LANDED_STATE
 LANDED_ON_GROUND = 1
 
@@ -55,6 +57,7 @@ class FlightState:
     yaw: float = 0.0
     healthy: bool = False
     home: bool = False
+    mode: str = ""                 # PX4 flight mode: takeoff, hold, offboard, land, other
     messages: list[str] = field(default_factory=list)
 
 
@@ -122,14 +125,17 @@ class PymavlinkClient:
             if m.autopilot != 12:
                 return
             s.armed = bool(m.base_mode & 128)
+            main, sub = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
+            s.mode = PX4_MODES.get((main, sub), PX4_MODES.get((main, 0), "other"))
         elif kind == "ATTITUDE":
             s.sim_time_s = max(s.sim_time_s, m.time_boot_ms / 1000.0)
             s.roll, s.pitch, s.yaw = m.roll, m.pitch, m.yaw
         elif kind == "LOCAL_POSITION_NED":
             s.sim_time_s = max(s.sim_time_s, m.time_boot_ms / 1000.0)
-            s.relative_alt_m = -m.z
             s.north_m, s.east_m = m.x, m.y
             s.vz_m_s = m.vz
+        elif kind == "GLOBAL_POSITION_INT":
+            s.relative_alt_m = m.relative_alt / 1000.0      # above home (PX4: set at arming)
         elif kind == "EXTENDED_SYS_STATE":
             s.landed_state = m.landed_state
         elif kind == "SYS_STATUS":
@@ -266,7 +272,11 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
     if not client.takeoff(maneuver.takeoff_alt_m):
         raise FlightError("take-off refused")
     say(f"taking off to {maneuver.takeoff_alt_m:g} m")
-    wait(lambda: s.relative_alt_m > maneuver.takeoff_alt_m - 0.15, 30.0, "take-off")
+    t_cmd = s.sim_time_s
+    # done when near the altitude above home, or when PX4 itself switched to hold after
+    # its take-off (its own altitude reference)
+    wait(lambda: s.relative_alt_m > maneuver.takeoff_alt_m - 0.15
+         or (s.mode == "hold" and s.sim_time_s - t_cmd > 2.0), 30.0, "take-off")
     wait(lambda: abs(s.vz_m_s) < 0.2, 10.0, "settling after take-off")
     rep.phases["takeoff_done"] = s.sim_time_s
     # hover in hold

@@ -89,9 +89,11 @@ class MavsdkClient:
                 raise FlightError(f"MAVSDK could not connect to {self.address}: "
                                   f"{exc!r}") from exc
         for coro in (self._attitude(), self._position(), self._armed(), self._health(),
-                     self._landed(), self._home(), self._status()):
+                     self._landed(), self._home(), self._status(), self._altitude(),
+                     self._mode()):
             self._tasks.append(asyncio.run_coroutine_threadsafe(coro, self.loop))
-        for setter in ("set_rate_attitude_euler", "set_rate_position_velocity_ned"):
+        for setter in ("set_rate_attitude_euler", "set_rate_position_velocity_ned",
+                       "set_rate_position"):
             try:
                 self._run(getattr(self.drone.telemetry, setter)(50.0), 5.0)
             except Exception:          # noqa: BLE001 - a rate request PX4 refuses is harmless
@@ -109,8 +111,16 @@ class MavsdkClient:
         async for pv in self.drone.telemetry.position_velocity_ned():
             s = self.state
             s.north_m, s.east_m = pv.position.north_m, pv.position.east_m
-            s.relative_alt_m = -pv.position.down_m
             s.vz_m_s = pv.velocity.down_m_s
+
+    async def _altitude(self):
+        async for p in self.drone.telemetry.position():
+            self.state.relative_alt_m = p.relative_altitude_m       # above home
+
+    async def _mode(self):
+        names = {"TAKEOFF": "takeoff", "HOLD": "hold", "LAND": "land", "OFFBOARD": "offboard"}
+        async for fm in self.drone.telemetry.flight_mode():
+            self.state.mode = names.get(getattr(fm, "name", str(fm)), "other")
 
     async def _armed(self):
         async for a in self.drone.telemetry.armed():
