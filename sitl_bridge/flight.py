@@ -103,10 +103,23 @@ class PymavlinkClient:
         self.state = FlightState()
         self._acks: dict[int, int] = {}
         self._params: dict[str, float] = {}
+        self._hb_sim = -1.0
+        self._hb_wall = 0.0
 
     # -- telemetry ----------------------------------------------------------------------------
+    def _heartbeat(self) -> None:
+        """A GCS HEARTBEAT every 0.5 s of simulated time (and 1 s of wall time): PX4 counts
+        its datalink on them (COM_DL_LOSS_T runs on simulated time, so at 10x real time a
+        1 Hz wall-clock heartbeat would look like a lost link)."""
+        now = time.monotonic()
+        if self.state.sim_time_s - self._hb_sim >= 0.5 or now - self._hb_wall >= 1.0:
+            self._hb_sim, self._hb_wall = self.state.sim_time_s, now
+            self.conn.mav.heartbeat_send(self._mavutil.mavlink.MAV_TYPE_GCS,
+                                         self._mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
     def pump(self, timeout_s: float = 0.05) -> None:
         """Read the messages that arrive within ``timeout_s`` (wall) and update the state."""
+        self._heartbeat()
         deadline = time.monotonic() + timeout_s
         while True:
             m = self.conn.recv_match(blocking=True, timeout=max(0.0, deadline - time.monotonic()))
@@ -186,6 +199,23 @@ class PymavlinkClient:
                 if abs(self._params.get(name, math.nan) - value) < 1e-4:
                     return
         raise FlightError(f"PX4 did not confirm parameter {name} = {value}")
+
+    def set_param_int(self, name: str, value: int) -> bool:
+        """An INT32 parameter, PX4's bytewise encoding (the int's bytes in the float field)."""
+        import struct
+
+        as_float = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        for _ in range(3):
+            self._params.pop(name, None)
+            self.conn.mav.param_set_send(self.system_id, 1, name.encode(), as_float,
+                                         self._mavutil.mavlink.MAV_PARAM_TYPE_INT32)
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline:
+                self.pump(0.02)
+                got = self._params.get(name)
+                if got is not None:
+                    return struct.pack("<f", got) == struct.pack("<f", as_float) or got == value
+        return False
 
     def get_param(self, name: str) -> float | None:
         for _ in range(3):
@@ -329,6 +359,10 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
     def send(roll: float, pitch: float, yaw: float) -> None:
         client.set_attitude(roll, pitch, yaw, thrust_for(roll, pitch))
 
+    # without RC, PX4 treats OFFBOARD as "no manual control" (v1.13 then stays in hold):
+    # COM_RCL_EXCEPT bit 2 exempts offboard from the RC-loss failsafe
+    if not client.set_param_int("COM_RCL_EXCEPT", 4):
+        say("note: COM_RCL_EXCEPT not confirmed (PX4 may refuse OFFBOARD without RC)")
     for _ in range(10):                      # PX4 needs setpoints before OFFBOARD
         send(0.0, 0.0, yaw0)
         client.pump(0.02)

@@ -170,6 +170,9 @@ class MavsdkClient:
         if not ok:
             raise FlightError(f"PX4 did not accept {name} = {value}")
 
+    def set_param_int(self, name: str, value: int) -> bool:
+        return self._try(self.drone.param.set_param_int(name, int(value)))
+
     def arm(self) -> bool:
         return self._try(self.drone.action.arm())
 

@@ -56,7 +56,7 @@ class Params:
     values: dict = field(default_factory=lambda: {
         "MIS_TAKEOFF_ALT": 2.5, "MPC_TKO_SPEED": 1.0, "MPC_LAND_SPEED": 0.7,
         "COM_DISARM_PRFLT": 10.0, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": 0.5,
-        "MAV_SYS_ID": 1.0})
+        "MAV_SYS_ID": 1.0, "COM_RCL_EXCEPT": 0.0})
 
 
 class StandInAutopilot:

@@ -74,6 +74,7 @@ class Telemetry:
         self.last_wall_heartbeat = 0.0
         self.boot_ms = 0
         self._said = 0
+        self.param_types: dict[str, int] = {}
 
     def _due(self, key: str, t: float, period: float) -> bool:
         n = self.next.get(key, 0.0)
@@ -176,8 +177,9 @@ class Telemetry:
             self._param_value(link, name)
         elif kind == "PARAM_SET":
             name = m.param_id.rstrip("\x00")
-            if name in ap.params.values:
+            if name in ap.params.values:                # raw value: INT32 are bytewise
                 ap.params.values[name] = float(m.param_value)
+                self.param_types[name] = m.param_type
             self._param_value(link, name)
         elif kind == "PARAM_REQUEST_LIST":
             for name in ap.params.values:
@@ -188,7 +190,8 @@ class Telemetry:
         if name not in self.ap.params.values:
             return
         link.send(M.MAVLink_param_value_message(
-            name.encode(), float(self.ap.params.values[name]), M.MAV_PARAM_TYPE_REAL32,
+            name.encode(), float(self.ap.params.values[name]),
+            self.param_types.get(name, M.MAV_PARAM_TYPE_REAL32),
             len(names), names.index(name)))
 
     def _command(self, link: UdpLink, cmd: int, p) -> int:
