@@ -35,6 +35,9 @@ def check_flight(out: Path, maneuver: str) -> dict:
     controls = read_recording(out / "bridge.mcap")["/px4/actuator_controls"]
     assert controls["mode"][-1] == 1 and 129 in set(controls["mode"])   # armed, then disarmed
     assert len(run["ulog"]) == 1
+    b = run["bridge"][0]
+    assert b["end_reason"] == "PX4 disconnected" and b["stalls"] == 0
+    assert b["link"]["bad_data"] == 0 and b["replies"] > 0
     ulog = ULog(run["ulog"][0])
     arming = ulog.get_dataset("vehicle_status").data["arming_state"]
     assert 2 in arming and arming[-1] == 1

@@ -327,6 +327,7 @@ def _run_here(args, build, airframe, maneuver) -> int:
             except subprocess.TimeoutExpired:
                 px4run.stop_process(bridge, "bridge", progress=_say)
         ulogs = px4run.collect_ulogs(work, out)
+        bridge_summary = json.loads(summary.read_text()) if summary.exists() else None
         if not args.keep_workdir:
             import shutil
 
@@ -336,7 +337,7 @@ def _run_here(args, build, airframe, maneuver) -> int:
               "network_namespace": os.environ.get(px4run.NETNS_ENV) == "1",
               "ulog": [str(p) for p in ulogs], "mcap": str(out / "bridge.mcap"),
               "flight": report.as_dict() if report else None,
-              "bridge": json.loads(summary.read_text()) if summary.exists() else None,
+              "bridge": bridge_summary,
               "wall_time_s": time.monotonic() - t0}
     (out / "run.json").write_text(json.dumps(result, indent=2) + "\n")
     _say(f"ULog: {', '.join(map(str, ulogs)) or 'none found'}; MCAP: {out / 'bridge.mcap'}; "
