@@ -303,10 +303,10 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
         raise FlightError("take-off refused")
     say(f"taking off to {maneuver.takeoff_alt_m:g} m")
     t_cmd = s.sim_time_s
-    # done when near the altitude above home, or when PX4 itself switched to hold after
-    # its take-off (its own altitude reference)
-    wait(lambda: s.relative_alt_m > maneuver.takeoff_alt_m - 0.15
-         or (s.mode == "hold" and s.sim_time_s - t_cmd > 2.0), 30.0, "take-off")
+    # done when within 0.15 m of the altitude above home; PX4 may switch to hold below it
+    # and climb the rest slowly (hover thrust still being estimated): accept hold after 15 s
+    wait(lambda: abs(s.relative_alt_m - maneuver.takeoff_alt_m) < 0.15
+         or (s.mode == "hold" and s.sim_time_s - t_cmd > 15.0), 40.0, "take-off")
     wait(lambda: abs(s.vz_m_s) < 0.2, 10.0, "settling after take-off")
     rep.phases["takeoff_done"] = s.sim_time_s
     # hover in hold
