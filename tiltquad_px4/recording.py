@@ -350,32 +350,63 @@ class Recording(dict):
         self.channel_metadata: dict[str, dict[str, str]] = {}
 
 
-def _columns(messages: list[dict[str, Any]], times: list[int]) -> dict[str, np.ndarray]:
-    out: dict[str, np.ndarray] = {"t": np.asarray(times, dtype=np.int64) / 1e9}
-    names: dict[str, None] = {}
-    for m in messages:
-        for k in m:
-            names[k] = None
-    n = len(messages)
-    for name in names:
-        col = [m.get(name) for m in messages]
-        sample = next((v for v in col if v is not None), None)
-        if isinstance(sample, list):
-            width = max((len(v) for v in col if isinstance(v, list)), default=0)
-            arr = np.full((n, width), np.nan)
-            for i, v in enumerate(col):
-                if isinstance(v, list):
-                    arr[i, : len(v)] = [np.nan if x is None else x for x in v]
-            out[name] = arr
-        elif isinstance(sample, bool):
-            out[name] = np.array([np.nan if v is None else float(v) for v in col])
-        elif isinstance(sample, int) and all(isinstance(v, int) for v in col):
-            out[name] = np.asarray(col, dtype=np.int64)
-        else:
-            out[name] = np.array(
-                [np.nan if not isinstance(v, (int, float)) else float(v) for v in col]
-            )
-    return out
+class _Columns:
+    """Messages of one channel accumulated column by column (far less memory than keeping
+    every decoded message dict)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.cols: dict[str, list] = {}
+        self.times: list[int] = []
+
+    def add(self, t_ns: int, msg: dict[str, Any]) -> None:
+        cols = self.cols
+        for k, v in msg.items():
+            col = cols.get(k)
+            if col is None:
+                col = cols[k] = [None] * self.n
+            col.append(v)
+        self.n += 1
+        self.times.append(t_ns)
+        if len(msg) != len(cols):
+            for col in cols.values():          # pad the fields this message lacks
+                if len(col) < self.n:
+                    col.append(None)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        t = np.asarray(self.times, dtype=np.int64)
+        order = None if t.size < 2 or np.all(np.diff(t) >= 0) else np.argsort(t, kind="stable")
+        out: dict[str, np.ndarray] = {"t": (t if order is None else t[order]) / 1e9}
+        for name, col in self.cols.items():
+            arr = _column_array(col)
+            out[name] = arr if order is None else arr[order]
+        return out
+
+
+def _column_array(col: list) -> np.ndarray:
+    """One field's values as an array: int64 when all are integers, else float with NaN for
+    null; list fields as 2-D (rows padded with NaN)."""
+    sample = next((v for v in col if v is not None), None)
+    if isinstance(sample, list):
+        try:
+            arr = np.array(col, dtype=float)
+            if arr.ndim == 2:
+                return arr
+        except (ValueError, TypeError):
+            pass
+        width = max((len(v) for v in col if isinstance(v, list)), default=0)
+        arr = np.full((len(col), width), np.nan)
+        for i, v in enumerate(col):
+            if isinstance(v, list):
+                arr[i, : len(v)] = [np.nan if x is None else x for x in v]
+        return arr
+    if isinstance(sample, int) and not isinstance(sample, bool) and all(
+            type(v) is int for v in col):
+        return np.asarray(col, dtype=np.int64)
+    try:
+        return np.array(col, dtype=float)
+    except (ValueError, TypeError):
+        return np.array([float(v) if isinstance(v, (int, float)) else np.nan for v in col])
 
 
 def read_recording(path: str | Path, topics: list[str] | None = None) -> Recording:
@@ -421,8 +452,7 @@ def read_recording(path: str | Path, topics: list[str] | None = None) -> Recordi
         fh.seek(0)
         schemas: dict[int, Any] = {}
         channels: dict[int, Any] = {}
-        msgs: dict[int, list[dict[str, Any]]] = {}
-        times: dict[int, list[int]] = {}
+        columns: dict[int, _Columns] = {}
         wanted = set(topics) if topics is not None else None
         skipped_encodings: set[str] = set()
 
@@ -456,8 +486,10 @@ def read_recording(path: str | Path, topics: list[str] | None = None) -> Recordi
                     return
                 if not isinstance(m, dict):
                     return
-                msgs.setdefault(r.channel_id, []).append(m)
-                times.setdefault(r.channel_id, []).append(r.log_time)
+                acc = columns.get(r.channel_id)
+                if acc is None:
+                    acc = columns[r.channel_id] = _Columns()
+                acc.add(r.log_time, m)
             elif isinstance(r, Metadata):
                 rec.all_metadata.setdefault(r.name, {}).update(r.metadata)
                 if r.name == METADATA_NAME:
@@ -493,12 +525,9 @@ def read_recording(path: str | Path, topics: list[str] | None = None) -> Recordi
         rec.closed = footer and data_end
         if not rec.closed and not any("not closed" in p for p in rec.problems):
             rec.problems.append("file was not closed (no MCAP footer)")
-    for cid, ms in msgs.items():
+    for cid, acc in columns.items():
         ch = channels[cid]
-        order = np.argsort(np.asarray(times[cid]), kind="stable")
-        ms_sorted = [ms[i] for i in order]
-        t_sorted = [times[cid][i] for i in order]
-        rec[ch.topic] = _columns(ms_sorted, t_sorted)
+        rec[ch.topic] = acc.arrays()
         sch = schemas.get(ch.schema_id)
         rec.schemas[ch.topic] = sch.name if sch is not None else ""
     ends = [v["t"][-1] for v in rec.values() if len(v["t"])]
