@@ -182,3 +182,22 @@ def test_extra_channels(tmp_path):
     data = read_recording(path)
     assert data["/estimate/thesis"]["roll"][0] == 0.25
     assert data["/estimate/thesis"]["gyro_bias"].shape == (1, 3)
+
+
+def test_ragged_and_partial_messages_read_back_with_nan(tmp_path):
+    path = tmp_path / "ragged.mcap"
+    with Recorder(path) as rec:
+        rec.write("/actuators/pwm", 0.0, {"motor_us": [1500, 1501]})
+        rec.write("/actuators/pwm", 0.1, {"motor_us": [1502, 1503, 1504], "servo_us": [1]})
+        rec.write("/actuators/pwm", 0.2, {"servo_us": [2, 3]})
+        rec.write("/sensors/gps", 0.0, {"fix_type": 3, "lat_deg": 38.7})
+        rec.write("/sensors/gps", 0.2, {"fix_type": 3})
+    d = read_recording(path)
+    m = d["/actuators/pwm"]["motor_us"]
+    np.testing.assert_array_equal(m, [[1500, 1501, np.nan], [1502, 1503, 1504],
+                                      [np.nan, np.nan, np.nan]])
+    np.testing.assert_array_equal(d["/actuators/pwm"]["servo_us"],
+                                  [[np.nan, np.nan], [1, np.nan], [2, 3]])
+    gps = d["/sensors/gps"]
+    assert gps["fix_type"].dtype == np.int64 and list(gps["fix_type"]) == [3, 3]
+    assert gps["lat_deg"][0] == 38.7 and np.isnan(gps["lat_deg"][1])
