@@ -159,3 +159,25 @@ def test_estimation_error_and_lockstep_of_a_bridge_style_recording(tmp_path):
     assert ls["steps"] == 2000 and ls["replies"] == 2000
     assert ls["wall_wait_max_s"] == pytest.approx(0.002)
     assert ls["sim_time_s"] == pytest.approx(7.996)
+
+
+def test_log_report_of_a_simulator_run_matches_its_own_metrics(tmp_path):
+    """The simulator's metrics.json and `log report --attitude truth` of its run.mcap use the
+    one metric code path: the same step responses."""
+    from tiltquad_px4.scenarios import load_scenario
+    from tiltquad_px4.sim_run import run_to_folder
+    from tiltquad_px4.vehicle import load_vehicle
+
+    sim = run_to_folder(load_vehicle("aliv3"), load_scenario("attitude-steps"), tmp_path / "sim",
+                        plots=False, progress=False)
+    out = tmp_path / "rep"
+    assert main(["log", "report", str(tmp_path / "sim" / "run.mcap"), "--out", str(out),
+                 "--no-plots", "--attitude", "truth"]) == 0
+    ours = json.loads((out / "metrics.json").read_text())["steps"]
+    theirs = sim["steps"]
+    assert [(s["signal"], s["t_step_s"]) for s in ours] == \
+        [(s["signal"], pytest.approx(s["t_step_s"])) for s in theirs]
+    for a, b in zip(ours, theirs, strict=True):
+        assert a["reference"] == pytest.approx(b["reference"], abs=1e-9)
+        assert a["rise_time_s"] == pytest.approx(b["rise_time_s"], rel=1e-9)
+        assert a["overshoot_pct"] == pytest.approx(b["overshoot_pct"], rel=1e-6, abs=1e-9)

@@ -42,6 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="worker processes for batches (default: number of cores, at most 2 "
                         "per core pair)")
     r.add_argument("--no-plots", action="store_true", help="tables only (faster)")
+    r.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
+                   help="for simulation recordings: judge the estimate (default, as in flight "
+                        "logs) or the true attitude")
     r.add_argument("--strict", action="store_true",
                    help="a log lacking the topics of an analysis is an error (exit 2) instead "
                         "of a note")
@@ -59,6 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("a", type=Path, metavar="A")
     c.add_argument("b", type=Path, metavar="B")
     c.add_argument("--json", type=Path, metavar="FILE", help="also write the comparison as JSON")
+    c.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
+                   help="for simulation recordings: the estimate (default) or the truth")
     c.add_argument("--out", type=Path, metavar="DIR",
                    help="also write DIR/compare.html (table and overlay plots) and "
                         "DIR/compare.json")
@@ -183,6 +188,7 @@ class ReportJob(NamedTuple):
     tiltquad: bool | None
     strict: bool
     progress: bool = False
+    attitude: str = "estimate"
 
 
 def _report_worker(job: ReportJob) -> tuple[str, Any, str | None, float]:
@@ -193,7 +199,7 @@ def _report_worker(job: ReportJob) -> tuple[str, Any, str | None, float]:
     t0 = time.perf_counter()
     try:
         m = report_one(Path(job.path), Path(job.out), plots=job.plots, tiltquad=job.tiltquad,
-                       progress=progress)
+                       progress=progress, attitude=job.attitude)
         if job.strict and m["missing"]:
             return job.path, m, f"{job.path}: missing topics: " + "; ".join(m["missing"]), \
                 time.perf_counter() - t0
@@ -245,7 +251,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     single = len(files) == 1 and not args.files[0].is_dir()
     plots = not args.no_plots
     if single:
-        job = ReportJob(str(files[0]), str(out), plots, args.tiltquad, args.strict, True)
+        job = ReportJob(str(files[0]), str(out), plots, args.tiltquad, args.strict, True,
+                        args.attitude)
         print(f"[1/1] {files[0]} ...", file=sys.stderr, flush=True)
         path, m, err, dt = _report_worker(job)
         if err is not None:
@@ -255,7 +262,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(_summary([summary_row(files[0].name, m)]))
         return 0
     names = _unique_names(files)
-    jobs = [ReportJob(str(f), str(out / n), plots, args.tiltquad, args.strict)
+    jobs = [ReportJob(str(f), str(out / n), plots, args.tiltquad, args.strict, False,
+                      args.attitude)
             for f, n in zip(files, names, strict=True)]
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:
@@ -381,6 +389,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for p in (args.a, args.b):
         print(f"reading {p} ...", file=sys.stderr, flush=True)
         log = load_log(p)
+        if args.attitude == "truth":
+            from tiltquad_px4.logs.report import use_truth
+
+            use_truth(log)
         an = analyse(log)
         m = jsonable(an.metrics)
         _warn_integrity(p, m)

@@ -273,8 +273,23 @@ def warm_up(tlogs: bool = False) -> None:
         mavutil.set_dialect("ardupilotmega")
 
 
+def use_truth(log: FlightLog) -> None:
+    """Judge the simulation's true attitude instead of the estimate (recordings only).
+
+    Raises
+    ------
+    UserError
+        The log has no truth.
+    """
+    if not log.has("truth_attitude"):
+        raise UserError(f"{log.path}: --attitude truth needs a recording with /truth/state "
+                        "(or a ULog with vehicle_attitude_groundtruth)")
+    log.signals["attitude"] = log.signals["truth_attitude"]
+
+
 def report_one(path: Path, out_dir: Path, plots: bool = True, tiltquad: bool | None = None,
-               progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+               progress: Callable[[float], None] | None = None,
+               attitude: str = "estimate") -> dict[str, Any]:
     """Read, analyse and write ``out_dir/report.html`` and ``out_dir/metrics.json``.
 
     Returns the metrics (JSON-ready). Raises UserError for unreadable logs.
@@ -282,6 +297,8 @@ def report_one(path: Path, out_dir: Path, plots: bool = True, tiltquad: bool | N
     from tiltquad_px4.logs import load_log
 
     log = load_log(path, progress=progress)
+    if attitude == "truth":
+        use_truth(log)
     if tiltquad is not None:
         apply_naming(log, tiltquad)
     an = analyse(log)
