@@ -39,8 +39,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="log files (.ulg, .tlog, .mcap) or folders holding them")
     r.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     r.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="worker processes for batches (default: number of cores, at most 2 "
-                        "per core pair)")
+                   help="worker processes for batches (default: the number of cores, at "
+                        "most 2)")
     r.add_argument("--no-plots", action="store_true", help="tables only (faster)")
     r.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
                    help="for simulation recordings: judge the estimate (default, as in flight "
