@@ -163,3 +163,19 @@ def test_resample_angle_through_the_wrap():
     x = np.array([math.pi - 0.1, -math.pi + 0.1])
     v = resample(t, x, np.array([0.5, 2.0]), angle=True)
     assert abs(v[0]) == pytest.approx(math.pi, abs=1e-9) and math.isnan(v[1])
+
+
+def test_lag_is_nan_without_a_real_peak():
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 20, 0.01)
+    a, b = rng.normal(size=t.size), rng.normal(size=t.size)      # unrelated signals
+    assert math.isnan(lag_xcorr(t, a, b, max_lag_s=1.0, min_correlation=0.5))
+    knots = np.arange(-4, 24, 0.2)
+    vals = rng.normal(size=knots.size)
+    ref = np.interp(t, knots, vals)
+    late = np.interp(t - 2.0, knots, vals)          # 2 s late: beyond the 1 s searched
+    assert math.isnan(lag_xcorr(t, ref, late, max_lag_s=1.0, min_correlation=0.5))
+    slow = np.sin(2 * np.pi * t / 40.0)               # a quarter period off: peak at the limit
+    assert math.isnan(lag_xcorr(t, slow, np.sin(2 * np.pi * (t - 10.0) / 40.0),
+                                max_lag_s=1.0))
+    assert lag_xcorr(t, ref, late, max_lag_s=3.0) == pytest.approx(2.0, abs=0.01)

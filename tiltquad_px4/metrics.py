@@ -146,7 +146,8 @@ def _uniform(t: np.ndarray, *xs: np.ndarray, dt: float | None = None):
 
 
 def lag_xcorr(t: np.ndarray, reference: np.ndarray, measured: np.ndarray,
-              max_lag_s: float = 1.0, angle: bool = False, dt: float | None = None) -> float:
+              max_lag_s: float = 1.0, angle: bool = False, dt: float | None = None,
+              min_correlation: float = 0.0) -> float:
     """Delay of ``measured`` behind ``reference`` from the peak of their cross-correlation.
 
     Both signals are sampled at the times ``t`` (resampled on a uniform grid of step ``dt``,
@@ -165,12 +166,15 @@ def lag_xcorr(t: np.ndarray, reference: np.ndarray, measured: np.ndarray,
         Unwrap both signals first (yaw).
     dt : float, optional
         Grid step, s.
+    min_correlation : float
+        Smallest correlation coefficient at the peak for the lag to mean something.
 
     Returns
     -------
     float
         Lag in s, positive when ``measured`` lags behind ``reference``; NaN when the signals
-        are too short or constant.
+        are too short or constant, when the best lag lies on the search limit (no peak inside
+        the range) or when the peak's correlation is below ``min_correlation``.
     """
     r = np.asarray(reference, dtype=float)
     m = np.asarray(measured, dtype=float)
@@ -205,6 +209,8 @@ def lag_xcorr(t: np.ndarray, reference: np.ndarray, measured: np.ndarray,
     er = cr[n - pos] - cr[neg]            # r[i]     for i     in [neg, n - pos)
     vals = cc[lags % nfft] / np.sqrt(np.maximum(em * er, 1e-300))
     i = int(np.argmax(vals))
+    if vals[i] < min_correlation or (kmax > 0 and i in (0, len(vals) - 1)):
+        return math.nan
     k = float(lags[i])
     if 0 < i < len(vals) - 1:
         y0, y1, y2 = vals[i - 1], vals[i], vals[i + 1]
@@ -236,7 +242,8 @@ class TrackingMetrics:
 
 
 def tracking_metrics(t: np.ndarray, reference: np.ndarray, measured: np.ndarray,
-                     angle: bool = False, max_lag_s: float = 1.0) -> TrackingMetrics:
+                     angle: bool = False, max_lag_s: float = 1.0,
+                     min_correlation: float = 0.0) -> TrackingMetrics:
     """Error statistics and lag of a measured signal against its reference, at common times.
 
     Parameters
@@ -249,13 +256,16 @@ def tracking_metrics(t: np.ndarray, reference: np.ndarray, measured: np.ndarray,
         Wrap the error to [-pi, pi) (yaw) and unwrap for the lag.
     max_lag_s : float
         Largest lag searched, s.
+    min_correlation : float
+        See :func:`lag_xcorr`.
 
     Returns
     -------
     TrackingMetrics
     """
     st = error_stats(tracking_error(reference, measured, angle=angle))
-    lag = lag_xcorr(t, reference, measured, max_lag_s=max_lag_s, angle=angle)
+    lag = lag_xcorr(t, reference, measured, max_lag_s=max_lag_s, angle=angle,
+                    min_correlation=min_correlation)
     return TrackingMetrics(st.rmse, st.mean_abs, st.max_abs, lag, st.n)
 
 

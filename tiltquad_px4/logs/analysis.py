@@ -29,6 +29,8 @@ NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO
               5: "AUTO_RTL", 10: "ACRO", 12: "DESCEND", 13: "TERMINATION", 14: "OFFBOARD",
               15: "STAB", 17: "AUTO_TAKEOFF", 18: "AUTO_LAND", 19: "AUTO_FOLLOW_TARGET",
               20: "AUTO_PRECLAND", 21: "ORBIT", 22: "AUTO_VTOL_TAKEOFF"}
+#: a lag is reported only where setpoint and estimate correlate at least this well
+LAG_MIN_CORRELATION = 0.5
 #: tolerance of "at the limit", us
 SATURATION_TOL_US = 1.0
 
@@ -138,7 +140,8 @@ def _tracking(log: FlightLog, est: str, sp: str, axes_est: tuple[str, ...],
                          "lag_s": None, "samples": int(ok.sum())}
             continue
         angle = name == "yaw" and key == "attitude"
-        m = mt.tracking_metrics(t[ok], ref[ok], meas[ok], angle=angle, max_lag_s=1.0)
+        m = mt.tracking_metrics(t[ok], ref[ok], meas[ok], angle=angle, max_lag_s=1.0,
+                                min_correlation=LAG_MIN_CORRELATION)
         deg = 180.0 / math.pi
         out[name] = {"rmse_deg": m.rmse * deg, "max_abs_error_deg": m.max_abs * deg,
                      "mean_abs_error_deg": m.mean_abs * deg,
