@@ -41,7 +41,8 @@ def read_mcap(path: Path) -> FlightLog:
         meta = rec.metadata
         log.software = f"tiltquad-px4 recording (format {meta.get('format_version', '?')})"
         vehicle = meta.get("vehicle", "")
-        log.airframe = ", ".join(f"{k} {v}" for k, v in meta.items() if k != "format_version")
+        keys = ("vehicle", "scenario", "seed", "controller", "estimator")
+        log.airframe = ", ".join(f"{k} {meta[k]}" for k in keys if k in meta)
         log.vehicle_type = "tilt-quad" if vehicle.lower().startswith("aliv3") or not vehicle \
             else vehicle
     else:
