@@ -369,8 +369,9 @@ def _spectrum(log: FlightLog, window, series: dict) -> dict[str, Any]:
             band = f > 2.0
             if band.any():
                 i = int(np.argmax(np.where(band, p[:, k], -1)))
-                peaks[ax] = {"peak_hz": float(f[i]),
-                             "rms": float(np.sqrt(np.trapezoid(p[:, k], f)))}
+                # RMS from the PSD (trapezoid rule; np.trapezoid needs numpy 2)
+                area = float(np.sum(0.5 * (p[1:, k] + p[:-1, k]) * np.diff(f)))
+                peaks[ax] = {"peak_hz": float(f[i]), "rms": float(np.sqrt(area))}
         out[name] = {"sample_rate_hz": fs, "unit": unit, "axes": peaks}
         series[f"psd_{name}"] = {"f": f, "p": p, "unit": unit}
     return out
