@@ -181,3 +181,18 @@ def test_log_report_of_a_simulator_run_matches_its_own_metrics(tmp_path):
         assert a["reference"] == pytest.approx(b["reference"], abs=1e-9)
         assert a["rise_time_s"] == pytest.approx(b["rise_time_s"], rel=1e-9)
         assert a["overshoot_pct"] == pytest.approx(b["overshoot_pct"], rel=1e-6, abs=1e-9)
+
+
+def test_vibration_spectrum_of_a_known_sine(tmp_path):
+    """Gyro x: 0.2 rad/s at 25 Hz sampled at 250 Hz: the peak and the RMS (A / sqrt 2)."""
+    path = tmp_path / "vib.mcap"
+    with Recorder(path, metadata={"vehicle": "aliv3"}) as rec:
+        for i in range(2500):
+            t = i / 250.0
+            rec.write("/sensors/imu", t, {"gyro": [0.2 * math.sin(2 * math.pi * 25 * t), 0, 0],
+                                          "accel": [0, 0, -9.81]})
+    vib = analyse(load_log(path)).metrics["vibration"]["gyro"]
+    assert vib["sample_rate_hz"] == pytest.approx(250.0)
+    assert vib["axes"]["x"]["peak_hz"] == pytest.approx(25.0, abs=0.5)
+    assert vib["axes"]["x"]["rms"] == pytest.approx(0.2 / math.sqrt(2), rel=0.03)
+    assert vib["axes"]["y"]["rms"] == pytest.approx(0.0, abs=1e-9)
