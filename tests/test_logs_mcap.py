@@ -196,3 +196,35 @@ def test_vibration_spectrum_of_a_known_sine(tmp_path):
     assert vib["axes"]["x"]["peak_hz"] == pytest.approx(25.0, abs=0.5)
     assert vib["axes"]["x"]["rms"] == pytest.approx(0.2 / math.sqrt(2), rel=0.03)
     assert vib["axes"]["y"]["rms"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_saturation_imbalance_and_axis_actuators(tmp_path):
+    """Known PWM: motor1 at the upper limit a quarter of the time, motor3 50 us below motor1
+    on average, phi2 following the roll rate, theta4 the yaw rate."""
+    rng = np.random.default_rng(5)
+    path = tmp_path / "act.mcap"
+    n = 4000
+    with Recorder(path, metadata={"vehicle": "aliv3"}) as rec:
+        for i in range(n):
+            t = i * 0.005
+            p, r = math.sin(1.3 * t), math.cos(0.7 * t + 0.4)
+            m1 = 2000.0 if i % 4 == 0 else 1600.0 + rng.normal(0, 5)
+            rec.write("/estimate/state", t, {"roll": 0.0, "pitch": 0.0, "yaw": 0.0,
+                                             "p": p, "q": 0.0, "r": r})
+            rec.write("/actuators/pwm", t, {
+                "motor_us": [m1, 1650.0, m1 - 50.0, 1650.0],
+                "servo_us": [1500 + 200 * p, 1500.0 + rng.normal(0, 1), 1500.0,
+                             1500 - 150 * r]})
+    m = analyse(load_log(path)).metrics
+    acts = {a["name"]: a for a in m["actuators"]}
+    assert acts["motor1"]["upper_fraction"] == pytest.approx(0.25)
+    assert acts["motor1"]["saturation_fraction"] == pytest.approx(0.25)
+    assert acts["motor2"]["saturation_fraction"] == 0.0
+    assert acts["motor1"]["limits_us"] == [1000.0, 2000.0]
+    imb = {tuple(d["pair"]): d for d in m["imbalance"]}
+    assert imb[("motor1", "motor3")]["mean_difference_us"] == pytest.approx(50.0)
+    carriers = {ax: [r["name"] for r in rows] for ax, rows in m["axis_actuators"].items()}
+    assert carriers["roll"][0] == "phi2"
+    assert carriers["yaw"][0] == "theta4"
+    assert m["correlations"]["phi2"]["roll_rate"] == pytest.approx(1.0, abs=1e-9)
+    assert m["correlations"]["theta4"]["yaw_rate"] == pytest.approx(-1.0, abs=1e-9)
