@@ -39,11 +39,14 @@ from tiltquad_px4.estimation import (
     ThesisAttitudeEkf,
 )
 from tiltquad_px4.linear import linearize
+from tiltquad_px4.model_aided import ModelAidedAltitudeKf, ModelAidedNoise, ThrustModel
 from tiltquad_px4.scenarios import Scenario
-from tiltquad_px4.sensors import SensorSuite, _cross
+from tiltquad_px4.sensors import Gps, SensorSuite, _cross
 
 CONTROLLERS = ("lqr", "cascade")
-ESTIMATORS = ("improved", "thesis", "truth")
+#: in the loop: improved (quaternion filter + model-aided altitude KF), accel-aided (quaternion
+#: filter + the accelerometer-aided altitude KF), thesis (Algorithm 1 + eqs. 4.4.15-4.4.17), truth
+ESTIMATORS = ("improved", "accel-aided", "thesis", "truth")
 #: rotor counter-tilt that keeps the thrust vertical: from the estimated attitude, from the
 #: attitude reference, or none (the thesis: position LQR only)
 TILT_COMPENSATION = ("estimate", "reference", "off")
@@ -67,6 +70,11 @@ class SimConfig:
     home_altitude: float = 0.0
     dead_band_compensation: bool = True
     tilt_compensation: str = "estimate"
+    #: the model-aided altitude KF: its noise, GPS height/climb-rate fusion, and the relative
+    #: error of its thrust model (robustness studies; 0 = the vehicle file's K_T)
+    altitude_noise: ModelAidedNoise = field(default_factory=ModelAidedNoise)
+    altitude_gps: bool = True
+    thrust_model_error: float = 0.0
 
     def check(self) -> None:
         """Raise UserError for rates that do not divide or unknown choices."""
@@ -248,8 +256,20 @@ class Simulation:
         kf_thesis = ThesisAltitudeKf(n_alt * tick_dt, grad, z0=h0)
         baro_sigma_m = s.barometer.sigma / grad
         # white noise of per-sample sigma at rate f has the density sigma / sqrt(f)
-        kf_acc = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=s.accelerometer.sigma
-                                       / math.sqrt(s.accelerometer.rate), h0=h0)
+        accel_density = s.accelerometer.sigma / math.sqrt(s.accelerometer.rate)
+        kf_acc = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=accel_density, h0=h0)
+        gps_cfg = v.sensors.gps
+        kf_model = ModelAidedAltitudeKf(
+            g, baro_sigma_m, accel_density, cfg.altitude_noise, h0=h0,
+            gps_sigma=((float(gps_cfg.position_noise[2]), float(gps_cfg.velocity_noise))
+                       if cfg.altitude_gps else None), gps_delay=float(gps_cfg.delay))
+        # the GPS draws from its own stream, so the other sensors' noise does not depend on it
+        gps = Gps(gps_cfg, np.random.default_rng((self.seed, 7)))
+        n_gps = _period_steps(cfg.plant_rate, gps.rate, "GPS rate")
+        n_imu_m = v.n_motors
+        thrust_model = ThrustModel(v, cfg.thrust_model_error,
+                                   motor_speeds=np.asarray(self.lin.trim.omega, float),
+                                   servo_pwm=self.trim_pwm[n_imu_m:])
         # the controllers' view
         pwm = self.trim_pwm.copy()
         u_alt = np.zeros_like(pwm)
@@ -352,6 +372,16 @@ class Simulation:
                 kf_acc.predict(a_down, tick_dt)
                 if new_baro:
                     kf_acc.correct(baro_h)
+                # model-aided: the commanded PWM of the period through the thrust model
+                f_m = thrust_model.propagate(pwm, tick_dt)
+                f_m = f_m - _cross(w_est, f_m) * (0.5 * tick_dt)
+                kf_model.update(-float(Rq[2] @ f_m), tick_dt, g - a_down,
+                                baro_h if new_baro else None)
+                if cfg.altitude_gps and step % n_gps < n_tick:
+                    fix = gps.sample(t, truth[-1, 0:3], truth[-1, 3:6])
+                    if fix is not None:
+                        kf_model.correct_gps(-float(fix.position_ned[2]),
+                                             -float(fix.velocity_ned[2]))
                 if tick % n_alt == 0:
                     alt_thesis = kf_thesis.update(baro_h)
                 # ---- state for the controllers
@@ -363,9 +393,12 @@ class Simulation:
                 elif cfg.estimator == "thesis":
                     eul, rates = e_thesis, gyr_m
                     h_est, vz_up = alt_thesis[1], alt_thesis[0]
-                else:
+                elif cfg.estimator == "accel-aided":
                     eul, rates = e_impr, gyr_m - qf.bias
                     h_est, vz_up = kf_acc.height, kf_acc.climb_rate
+                else:
+                    eul, rates = e_impr, gyr_m - qf.bias
+                    h_est, vz_up = kf_model.height, kf_model.climb_rate
                 x_est[0:3] = rates
                 x_est[3:5] = xt[3:5]           # x/y velocity and position: ideal (section 4.4)
                 x_est[5] = -vz_up
@@ -400,6 +433,11 @@ class Simulation:
                     "yaw": float(e_thesis[2]), "z": float(-alt_thesis[1]),
                     "vz": float(-alt_thesis[0])})
                 emit("/estimate/improved", t, {
+                    "roll": float(e_impr[0]), "pitch": float(e_impr[1]),
+                    "yaw": float(e_impr[2]), "z": float(-kf_model.height),
+                    "vz": float(-kf_model.climb_rate), "gyro_bias": qf.bias.tolist(),
+                    "thrust_scale_error": kf_model.thrust_scale_error})
+                emit("/estimate/accel_aided", t, {
                     "roll": float(e_impr[0]), "pitch": float(e_impr[1]),
                     "yaw": float(e_impr[2]), "z": float(-kf_acc.height),
                     "vz": float(-kf_acc.climb_rate), "gyro_bias": qf.bias.tolist()})

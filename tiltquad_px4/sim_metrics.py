@@ -17,7 +17,8 @@ from tiltquad_px4.metrics import error_stats, resample, step_response, wrap_angl
 from tiltquad_px4.scenarios import ANGLE_SIGNALS, Scenario
 
 #: estimate channels of the two estimator families (the in-loop one is also /estimate/state)
-ESTIMATE_TOPICS = {"thesis": "/estimate/thesis", "improved": "/estimate/improved"}
+ESTIMATE_TOPICS = {"thesis": "/estimate/thesis", "improved": "/estimate/improved",
+                   "accel_aided": "/estimate/accel_aided"}
 
 
 def _clean(v: Any) -> Any:

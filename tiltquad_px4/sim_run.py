@@ -30,8 +30,11 @@ SIM_CHANNELS = (
     Channel("/estimate/thesis", "EstimateSummary",
             "Thesis-faithful estimators: attitude EKF (Algorithm 1) and altitude KF (4.4.15)",
             _EST_FIELDS),
-    Channel("/estimate/improved", "EstimateSummary",
-            "Improved estimators: quaternion complementary filter, accelerometer-aided KF",
+    Channel("/estimate/improved", "ImprovedEstimate",
+            "Improved estimators: quaternion complementary filter, model-aided altitude KF",
+            {**_EST_FIELDS, "thrust_scale_error": Field("number", "1")}),
+    Channel("/estimate/accel_aided", "EstimateSummary",
+            "Quaternion complementary filter and the accelerometer-aided altitude KF",
             _EST_FIELDS),
 )
 
