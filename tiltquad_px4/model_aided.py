@@ -35,9 +35,11 @@ N_STATE = 4
 @njit(cache=True)
 def _propagate(pwm: np.ndarray, dt: float, substeps: int, kt: np.ndarray, mass: float,
                rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, w: np.ndarray,
-               held: np.ndarray, angles: np.ndarray, out: np.ndarray) -> None:
+               held: np.ndarray, angles: np.ndarray, mean_angles: np.ndarray,
+               out: np.ndarray) -> None:
     """Hold ``pwm`` for ``dt``: motor speeds (exact first-order lag, eq. 2.3.4), servo angles
-    (eq. 2.3.5, dead band, rate limit), and the mean body specific force into ``out``."""
+    (eq. 2.3.5, dead band, rate limit), and the mean body specific force into ``out`` (thrust
+    directions of the period's mean servo angles)."""
     nm = rotors.shape[0]
     ns = servos.shape[0]
     h = dt / substeps
@@ -45,11 +47,15 @@ def _propagate(pwm: np.ndarray, dt: float, substeps: int, kt: np.ndarray, mass: 
         held[j] = servo_hold(pwm[nm + j], held[j], servos[j])
         tgt = servo_angle_target(held[j], servos[j])
         a = angles[j]
+        mean = 0.0
         for _ in range(substeps):
             rate = (tgt - a) / servos[j, S_TAU]
             lim = servos[j, S_RATE]
-            a += h * (lim if rate > lim else (-lim if rate < -lim else rate))
+            step = h * (lim if rate > lim else (-lim if rate < -lim else rate))
+            mean += (a + 0.5 * step) / substeps
+            a += step
         angles[j] = a
+        mean_angles[j] = mean
     out[0] = out[1] = out[2] = 0.0
     for i in range(nm):
         wc = motor_speed_command(pwm[i], motors[i])
@@ -59,7 +65,7 @@ def _propagate(pwm: np.ndarray, dt: float, substeps: int, kt: np.ndarray, mass: 
         # mean of w^2 over the period for w = wc + d exp(-t / tau)
         mean_w2 = wc * wc + 2.0 * wc * d * (1.0 - e1) / r + d * d * (1.0 - e1 * e1) / (2.0 * r)
         w[i] = wc + d * e1
-        nx, ny, nz = _thrust_direction(rotors, i, angles, 0)
+        nx, ny, nz = _thrust_direction(rotors, i, mean_angles, 0)
         t = kt[i] * mean_w2 / mass
         out[0] += t * nx
         out[1] += t * ny
@@ -91,14 +97,15 @@ class ThrustModel:
         self.angles = np.array([servo_angle_target(float(h), a.servos[j])
                                 for j, h in enumerate(self.held)])
         self._out = np.zeros(3)
+        self._mean_angles = self.angles.copy()
 
-    def propagate(self, pwm: np.ndarray, dt: float, substeps: int = 5) -> np.ndarray:
+    def propagate(self, pwm: np.ndarray, dt: float, substeps: int = 25) -> np.ndarray:
         """Hold ``pwm`` [us] for ``dt`` [s]; returns the mean body specific force F/m [m/s^2]
         over the period (FRD, without gravity)."""
         a = self._arrays
         _propagate(np.asarray(pwm, dtype=np.float64), float(dt), int(substeps), self.kt,
                    self.mass, a.rotors, a.motors, a.servos, self.w, self.held, self.angles,
-                   self._out)
+                   self._mean_angles, self._out)
         return self._out.copy()
 
 

@@ -92,6 +92,9 @@ class SimConfig:
         if self.tilt_compensation not in TILT_COMPENSATION:
             raise UserError(f"tilt_compensation: {self.tilt_compensation!r} is not one of "
                             f"{', '.join(TILT_COMPENSATION)}")
+        if not -0.9 < self.thrust_model_error < 10.0:
+            raise UserError(f"thrust_model_error: {self.thrust_model_error:g} is outside "
+                            "(-0.9, 10)")
         ratio = self.attitude_rate / self.altitude_rate
         if abs(ratio - round(ratio)) > 1e-9:
             raise UserError(f"altitude_rate: {self.altitude_rate:g} Hz does not divide the "
@@ -266,10 +269,9 @@ class Simulation:
         # the GPS draws from its own stream, so the other sensors' noise does not depend on it
         gps = Gps(gps_cfg, np.random.default_rng((self.seed, 7)))
         n_gps = _period_steps(cfg.plant_rate, gps.rate, "GPS rate")
-        n_imu_m = v.n_motors
         thrust_model = ThrustModel(v, cfg.thrust_model_error,
                                    motor_speeds=np.asarray(self.lin.trim.omega, float),
-                                   servo_pwm=self.trim_pwm[n_imu_m:])
+                                   servo_pwm=self.trim_pwm[v.n_motors:])
         # the controllers' view
         pwm = self.trim_pwm.copy()
         u_alt = np.zeros_like(pwm)

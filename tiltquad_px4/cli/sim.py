@@ -38,8 +38,15 @@ def register(sub: Any) -> None:
     p.add_argument("--aux-mixer", metavar="FILE",
                    help="PX4 aux (servo) mixer file for --controller cascade")
     p.add_argument("--estimator", choices=ESTIMATORS, default="improved",
-                   help="estimator in the loop: improved (default), thesis (EKF Algorithm 1 "
-                        "+ altitude KF) or truth; both families are always recorded")
+                   help="estimator in the loop: improved (default: quaternion filter + "
+                        "model-aided altitude KF), accel-aided (quaternion filter + "
+                        "accelerometer-aided altitude KF), thesis (EKF Algorithm 1 + altitude "
+                        "KF) or truth; all are always recorded")
+    p.add_argument("--no-gps-altitude", action="store_true",
+                   help="model-aided altitude KF without the GPS height and climb rate")
+    p.add_argument("--thrust-model-error", type=float, default=0.0, metavar="FRACTION",
+                   help="relative error of the model-aided KF's thrust model, e.g. 0.1 = "
+                        "predicts 10 %% more thrust than the vehicle makes (default 0)")
     p.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="tuned",
                    help="LQR weights (default tuned; thesis-separate = eqs. 4.3.2-4.3.4, "
                         "thesis-estimators = eq. 4.5.1)")
@@ -71,7 +78,9 @@ def build_config(args: argparse.Namespace) -> SimConfig:
     return SimConfig(plant_rate=args.plant_rate, attitude_rate=args.attitude_rate,
                      altitude_rate=args.altitude_rate, controller=args.controller,
                      estimator=args.estimator, weights=WEIGHT_SETS[args.weights],
-                     tilt_compensation=args.tilt_compensation)
+                     tilt_compensation=args.tilt_compensation,
+                     altitude_gps=not args.no_gps_altitude,
+                     thrust_model_error=args.thrust_model_error)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
