@@ -95,8 +95,11 @@ def test_roll_step_run_writes_recording_and_metrics(aliv3, roll_step, tmp_path):
     rec = read_recording(tmp_path / "out" / "run.mcap")
     assert rec.closed
     for topic in ("/truth/state", "/estimate/state", "/reference", "/actuators/pwm",
-                  "/sensors/imu", "/sensors/baro", "/sensors/mag"):
+                  "/sensors/imu", "/sensors/baro", "/sensors/mag", "/estimate/improved",
+                  "/estimate/accel_aided", "/estimate/thesis"):
         assert len(rec[topic]["t"]) > 10, topic
+    assert set(m["estimation_by_estimator"]) == {"thesis", "improved", "accel_aided"}
+    assert np.all(np.isfinite(rec["/estimate/improved"]["thrust_scale_error"]))
     truth = rec["/truth/state"]
     assert set(truth) >= {"roll", "pitch", "yaw", "x", "y", "z", "p", "q", "r"}
     assert truth["t"][-1] == pytest.approx(4.0, abs=0.02)

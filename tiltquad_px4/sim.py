@@ -262,8 +262,10 @@ class Simulation:
         accel_density = s.accelerometer.sigma / math.sqrt(s.accelerometer.rate)
         kf_acc = AcceleratedAltitudeKf(baro_sigma_m, accel_sigma=accel_density, h0=h0)
         gps_cfg = v.sensors.gps
+        # noise and the quantiser (uniform, resolution^2 / 12) of the barometer
+        baro_q_m = math.hypot(s.barometer.sigma, s.barometer.resolution / math.sqrt(12)) / grad
         kf_model = ModelAidedAltitudeKf(
-            g, baro_sigma_m, accel_density, cfg.altitude_noise, h0=h0,
+            g, baro_q_m, accel_density, cfg.altitude_noise, h0=h0,
             gps_sigma=((float(gps_cfg.position_noise[2]), float(gps_cfg.velocity_noise))
                        if cfg.altitude_gps else None), gps_delay=float(gps_cfg.delay))
         # the GPS draws from its own stream, so the other sensors' noise does not depend on it

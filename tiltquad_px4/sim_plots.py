@@ -91,6 +91,26 @@ def plot_run(rec: Any, out_dir: Path, title: str) -> list[Path]:
         axes[0].set_title(f"{title}: estimation (figs. 4.8, 4.9)")
         axes[-1].set_xlabel("time [s]")
         paths.append(_save(fig, out_dir / "estimation.png", plt))
+
+    alt_topics = [(t, lab) for t, lab in (("/estimate/accel_aided", "accelerometer-aided KF"),
+                                          ("/estimate/improved", "model-aided KF"))
+                  if t in rec and len(rec[t]["t"])]
+    if alt_topics:
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for topic, lab in alt_topics:
+            e = rec[topic]
+            for ax, k in zip(axes, ("z", "vz")):
+                err = -(np.asarray(e[k]) - np.interp(e["t"], tr["t"], tr[k]))   # up positive
+                ax.plot(e["t"], err * (100.0 if k == "z" else 1.0), lw=0.8, label=lab)
+        axes[0].axhspan(-2.0, 2.0, color="0.85", zorder=0, label="+-2 cm")
+        axes[0].set_ylabel("height error [cm]")
+        axes[1].set_ylabel("climb-rate error [m/s]")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+        axes[0].legend(loc="upper right", fontsize=8)
+        axes[0].set_title(f"{title}: altitude estimate minus truth")
+        axes[-1].set_xlabel("time [s]")
+        paths.append(_save(fig, out_dir / "altitude_error.png", plt))
     return paths
 
 
