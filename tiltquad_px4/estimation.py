@@ -301,4 +301,3 @@ class AcceleratedAltitudeKf:
     def climb_rate(self) -> float:
         """Vertical velocity [m/s, up]."""
         return float(self.x[1])
-
