@@ -159,3 +159,72 @@ def test_estimation_error_and_lockstep_of_a_bridge_style_recording(tmp_path):
     assert ls["steps"] == 2000 and ls["replies"] == 2000
     assert ls["wall_wait_max_s"] == pytest.approx(0.002)
     assert ls["sim_time_s"] == pytest.approx(7.996)
+
+
+def test_log_report_of_a_simulator_run_matches_its_own_metrics(tmp_path):
+    """The simulator's metrics.json and `log report --attitude truth` of its run.mcap use the
+    one metric code path: the same step responses."""
+    from tiltquad_px4.scenarios import load_scenario
+    from tiltquad_px4.sim_run import run_to_folder
+    from tiltquad_px4.vehicle import load_vehicle
+
+    sim = run_to_folder(load_vehicle("aliv3"), load_scenario("attitude-steps"), tmp_path / "sim",
+                        plots=False, progress=False)
+    out = tmp_path / "rep"
+    assert main(["log", "report", str(tmp_path / "sim" / "run.mcap"), "--out", str(out),
+                 "--no-plots", "--attitude", "truth"]) == 0
+    ours = json.loads((out / "metrics.json").read_text())["steps"]
+    theirs = sim["steps"]
+    assert [(s["signal"], s["t_step_s"]) for s in ours] == \
+        [(s["signal"], pytest.approx(s["t_step_s"])) for s in theirs]
+    for a, b in zip(ours, theirs, strict=True):
+        assert a["reference"] == pytest.approx(b["reference"], abs=1e-9)
+        assert a["rise_time_s"] == pytest.approx(b["rise_time_s"], rel=1e-9)
+        assert a["overshoot_pct"] == pytest.approx(b["overshoot_pct"], rel=1e-6, abs=1e-9)
+
+
+def test_vibration_spectrum_of_a_known_sine(tmp_path):
+    """Gyro x: 0.2 rad/s at 25 Hz sampled at 250 Hz: the peak and the RMS (A / sqrt 2)."""
+    path = tmp_path / "vib.mcap"
+    with Recorder(path, metadata={"vehicle": "aliv3"}) as rec:
+        for i in range(2500):
+            t = i / 250.0
+            rec.write("/sensors/imu", t, {"gyro": [0.2 * math.sin(2 * math.pi * 25 * t), 0, 0],
+                                          "accel": [0, 0, -9.81]})
+    vib = analyse(load_log(path)).metrics["vibration"]["gyro"]
+    assert vib["sample_rate_hz"] == pytest.approx(250.0)
+    assert vib["axes"]["x"]["peak_hz"] == pytest.approx(25.0, abs=0.5)
+    assert vib["axes"]["x"]["rms"] == pytest.approx(0.2 / math.sqrt(2), rel=0.03)
+    assert vib["axes"]["y"]["rms"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_saturation_imbalance_and_axis_actuators(tmp_path):
+    """Known PWM: motor1 at the upper limit a quarter of the time, motor3 50 us below motor1
+    on average, phi2 following the roll rate, theta4 the yaw rate."""
+    rng = np.random.default_rng(5)
+    path = tmp_path / "act.mcap"
+    n = 4000
+    with Recorder(path, metadata={"vehicle": "aliv3"}) as rec:
+        for i in range(n):
+            t = i * 0.005
+            p, r = math.sin(1.3 * t), math.cos(0.7 * t + 0.4)
+            m1 = 2000.0 if i % 4 == 0 else 1600.0 + rng.normal(0, 5)
+            rec.write("/estimate/state", t, {"roll": 0.0, "pitch": 0.0, "yaw": 0.0,
+                                             "p": p, "q": 0.0, "r": r})
+            rec.write("/actuators/pwm", t, {
+                "motor_us": [m1, 1650.0, m1 - 50.0, 1650.0],
+                "servo_us": [1500 + 200 * p, 1500.0 + rng.normal(0, 1), 1500.0,
+                             1500 - 150 * r]})
+    m = analyse(load_log(path)).metrics
+    acts = {a["name"]: a for a in m["actuators"]}
+    assert acts["motor1"]["upper_fraction"] == pytest.approx(0.25)
+    assert acts["motor1"]["saturation_fraction"] == pytest.approx(0.25)
+    assert acts["motor2"]["saturation_fraction"] == 0.0
+    assert acts["motor1"]["limits_us"] == [1000.0, 2000.0]
+    imb = {tuple(d["pair"]): d for d in m["imbalance"]}
+    assert imb[("motor1", "motor3")]["mean_difference_us"] == pytest.approx(50.0)
+    carriers = {ax: [r["name"] for r in rows] for ax, rows in m["axis_actuators"].items()}
+    assert carriers["roll"][0] == "phi2"
+    assert carriers["yaw"][0] == "theta4"
+    assert m["correlations"]["phi2"]["roll_rate"] == pytest.approx(1.0, abs=1e-9)
+    assert m["correlations"]["theta4"]["yaw_rate"] == pytest.approx(-1.0, abs=1e-9)
