@@ -19,7 +19,7 @@ pseudo-inverse that PX4's own allocator and ``px_generate_mixers.py`` use):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -209,8 +209,57 @@ def px4_custom_effectiveness(alloc: Allocation, positions: np.ndarray) -> np.nda
     return clean(e)
 
 
-def allocate_px4_custom(v: Vehicle, alloc: Allocation) -> Allocation:
+def hover_signal(alloc: Allocation) -> np.ndarray:
+    """Each motor's hover command as PX4's relative control signal, 0..1 over
+    [pwm_min, pwm_max]."""
+    m = np.array(alloc.kinds) == "motor"
+    return (alloc.trim_pwm[m] - alloc.pwm_min[m]) / (alloc.pwm_max[m] - alloc.pwm_min[m])
+
+
+def thrust_model_slope(signal: np.ndarray | float, factor: float) -> np.ndarray:
+    """d(rel_thrust)/d(rel_signal) of PX4's thrust model (``THR_MDL_FAC``):
+    ``rel_thrust = factor x^2 + (1 - factor) x``."""
+    return 2.0 * factor * np.asarray(signal, float) + (1.0 - factor)
+
+
+def relative_thrust(signal: np.ndarray | float, factor: float) -> np.ndarray:
+    """PX4's thrust model: relative thrust of a relative control signal ``x`` (0..1)."""
+    x = np.asarray(signal, float)
+    return factor * x * x + (1.0 - factor) * x
+
+
+def thrust_model_factor(v: Vehicle, samples: int = 201) -> float:
+    """PX4's ``THR_MDL_FAC`` that fits the model's static thrust curve (eqs. 2.3.4, 2.3.10:
+    ``w = Kd (pwm - pwm_zero)``, ``T = kt w^2``), least squares over the motor's running
+    range (pwm >= the dead zone), with thrust and signal relative to ``pwm_max`` and
+    ``pwm_min``; clamped to PX4's range 0..1. For a motor with ``pwm_zero = pwm_min`` the
+    curve is exactly ``(x)^2`` and the factor is 1."""
+    num = den = 0.0
+    for r in v.rotors:
+        m = r.motor
+        span = m.pwm_max - m.pwm_min
+        start = max(m.pwm_min, m.dead_zone_us)
+        pwm = np.linspace(start, m.pwm_max, samples)
+        x = (pwm - m.pwm_min) / span
+        w = np.maximum(pwm - m.pwm_zero, 0.0)
+        rel = (w / (m.pwm_max - m.pwm_zero)) ** 2
+        basis = x * x - x
+        num += float(np.sum((rel - x) * basis))
+        den += float(np.sum(basis * basis))
+    f = num / den if den > 0 else 0.0
+    return float(min(1.0, max(0.0, round(f, 3))))
+
+
+def allocate_px4_custom(v: Vehicle, alloc: Allocation,
+                        thrust_model: float = 0.0) -> Allocation:
     """The allocation PX4's Custom effectiveness leads to (see :func:`px4_custom_effectiveness`).
+
+    With ``thrust_model`` (PX4's ``THR_MDL_FAC``) > 0 the motor columns are per unit of PX4's
+    motor *thrust* set-point (PX4 turns it into the control signal through its thrust model),
+    i.e. the per-signal columns divided by :func:`thrust_model_slope` at hover; roll, pitch
+    and yaw keep the normalisation of the per-signal allocation (one unit of command is the
+    same torque as with ``thrust_model = 0`` and in the legacy mixers), thrust is normalised
+    again (one unit = all motors at full thrust set-point).
 
     Raises
     ------
@@ -219,4 +268,22 @@ def allocate_px4_custom(v: Vehicle, alloc: Allocation) -> Allocation:
     """
     pos = np.array([r.position for r in v.rotors], float)
     e = px4_custom_effectiveness(alloc, pos) / alloc.us_per_unit[None, :]
-    return allocate(v, e, weights=alloc.weights, lateral=False, trim_pwm=alloc.trim_pwm)
+    base = allocate(v, e, weights=alloc.weights, lateral=False, trim_pwm=alloc.trim_pwm)
+    if thrust_model <= 0.0:
+        return base
+    motors = np.flatnonzero(np.array(alloc.kinds) == "motor")
+    e = e.copy()
+    e[:, motors] /= thrust_model_slope(hover_signal(alloc), thrust_model)[None, :]
+    c = allocate(v, e, weights=alloc.weights, lateral=False, trim_pwm=alloc.trim_pwm)
+    scale = np.r_[base.scale[0:3], c.scale[3]]
+    return replace(c, scale=scale, matrix=clean(c.pinv / scale[None, :]))
+
+
+def per_thrust_setpoint(alloc: Allocation, effectiveness: np.ndarray,
+                        thrust_model: float) -> np.ndarray:
+    """``effectiveness`` (6 x n per PX4 unit of control signal) with its motor columns per unit
+    of PX4's thrust set-point under thrust model ``thrust_model``, linearised at hover."""
+    e = np.array(effectiveness, float)
+    motors = np.flatnonzero(np.array(alloc.kinds) == "motor")
+    e[:, motors] /= thrust_model_slope(hover_signal(alloc), thrust_model)[None, :]
+    return e

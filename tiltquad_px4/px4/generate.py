@@ -30,7 +30,10 @@ from tiltquad_px4.allocation import (
     allocate,
     allocate_px4_custom,
     clean,
-    px4_custom_effectiveness,
+    hover_signal,
+    per_thrust_setpoint,
+    relative_thrust,
+    thrust_model_factor,
 )
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.px4.mixer_file import parse_mixer_text
@@ -44,6 +47,77 @@ MODERN_AUTOSTART = 14100  #: in PX4's "multicopter with tilt" range (14xxx)
 FUNC_MOTOR1, FUNC_SERVO1 = 101, 201
 INT32, REAL32 = 6, 9  #: MAV_PARAM_TYPE of a QGC .params line
 AXIS_TEXT = {(1.0, 0.0, 0.0): "x", (0.0, 1.0, 0.0): "y", (0.0, 0.0, 1.0): "z"}
+#: PX4's default yaw-rate P gain (MC_YAWRATE_P, v1.13 and v1.16), kept by the airframes
+PX4_YAWRATE_P = 0.2
+#: PX4's default yaw torque low-pass (MC_YAW_TQ_CUTOFF, Hz; v1.15+), disabled by the airframes
+PX4_YAW_TQ_CUTOFF_HZ = 2.0
+#: PX4's rate-loop period in SITL (the 250 Hz gyro), s
+PX4_RATE_LOOP_DT = 0.004
+#: range of MPC_THR_HOVER in PX4's parameter definition
+MPC_THR_HOVER_RANGE = (0.1, 0.8)
+
+
+@dataclass(frozen=True)
+class HoverThrust:
+    """Hover thrust in PX4's units (``MPC_THR_HOVER``) from the model trim."""
+
+    signal: float  #: mean motor control signal at hover, 0..1 over [pwm_min, pwm_max]
+    factor: float  #: PX4's thrust model THR_MDL_FAC (0: thrust set-point = signal)
+    value: float  #: MPC_THR_HOVER, clamped to PX4's range
+    unclamped: float
+
+
+def hover_thrust(a: Allocation, factor: float) -> HoverThrust:
+    """MPC_THR_HOVER = relative thrust at the hover trim under PX4's thrust model (PX4's
+    definition: the collective thrust set-point that hovers; with THR_MDL_FAC f the motor's
+    relative thrust is ``f x^2 + (1 - f) x`` of its signal x)."""
+    x0 = float(np.mean(hover_signal(a)))
+    t = float(relative_thrust(x0, factor))
+    lo, hi = MPC_THR_HOVER_RANGE
+    return HoverThrust(x0, factor, round(min(hi, max(lo, t)), 3), t)
+
+
+@dataclass(frozen=True)
+class YawLoop:
+    """PX4's yaw-rate loop (P term only) on the servo-driven yaw of the vehicle."""
+
+    torque_per_unit: float  #: N m per unit yaw command (s_yaw)
+    izz: float  #: kg m^2
+    servo_tau: float  #: s, the slowest yaw servo's time constant
+    servo_rate: float  #: rad/s, the slowest yaw servo's rate limit
+    crossover: float  #: rad/s, with the yaw torque filter off
+    phase_margin: float  #: deg, filter off
+    crossover_filtered: float  #: rad/s, with PX4's default 2 Hz yaw torque filter
+    phase_margin_filtered: float  #: deg
+
+
+def _loop_margin(k: float, lags: list[float], delay: float) -> tuple[float, float]:
+    w = np.logspace(-1, 3, 20001)
+    mag = k / w
+    phase = -90.0 - np.degrees(w * delay)
+    for tau in lags:
+        mag = mag / np.sqrt(1.0 + (w * tau) ** 2)
+        phase = phase - np.degrees(np.arctan(w * tau))
+    i = int(np.argmin(np.abs(mag - 1.0)))
+    return float(w[i]), float(180.0 + phase[i])
+
+
+def yaw_loop(v: Vehicle, a: Allocation, c: Allocation) -> YawLoop:
+    """Crossover and phase margin of PX4's yaw-rate P loop ``MC_YAWRATE_P * s_yaw / (Izz s)``
+    through the yaw servos' first-order lag (eq. 2.3.5) and the rate loop's one-sample
+    delay, with and without PX4's yaw torque low-pass (a first-order filter at
+    MC_YAW_TQ_CUTOFF)."""
+    yaw_servos = [s for s, row in zip(v.servos, c.matrix[v.n_motors:]) if abs(row[2]) > 1e-3]
+    tau = max((s.time_constant for s in yaw_servos), default=0.0)
+    rate = min((s.rate_limit for s in yaw_servos), default=float("inf"))
+    s_yaw = float(c.command_wrench[2])
+    izz = float(v.inertia[2, 2])
+    k = PX4_YAWRATE_P * s_yaw / izz
+    lags = [tau] if tau > 0 else []
+    wc, pm = _loop_margin(k, lags, PX4_RATE_LOOP_DT)
+    wf, pf = _loop_margin(k, lags + [1.0 / (2 * np.pi * PX4_YAW_TQ_CUTOFF_HZ)],
+                          PX4_RATE_LOOP_DT)
+    return YawLoop(s_yaw, izz, tau, rate, wc, pm, wf, pf)
 
 
 @dataclass(frozen=True)
@@ -73,6 +147,11 @@ def _g(x: float, digits: int = 6) -> str:
     if x == 0:
         return "0"
     return f"{x:+.{digits}g}"
+
+
+def _n(x: float, digits: int = 6) -> str:
+    """A number for prose (no forced sign)."""
+    return f"{float(x):.{digits}g}"
 
 
 def _matrix_lines(m: np.ndarray, rows: list[str], cols: list[str], digits: int = 6) -> list[str]:
@@ -290,10 +369,31 @@ def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: s
                  "file; the AUX mixer",
                  "never reaches the simulator, so motors and servos share the 8-output main "
                  "mixer.", "SYS_CTRL_ALLOC must be 0 (mixer path)."]
+    hover = hover_thrust(a, 0.0)
+    head += ["", "Flight parameters:",
+             f"  MPC_THR_HOVER {_n(hover.value)}: the hover trim's motor signal x0 = (PWM0 - "
+             "pwm_min) / (pwm_max - pwm_min)",
+             f"    = {_n(hover.signal)}; a simple mixer has no thrust model (thrust 0..1 maps "
+             "linearly onto",
+             "    the motors' PWM range), so the hover thrust set-point is x0 itself. PX4's "
+             "default 0.5",
+             "    makes the vehicle sink after take-off until the hover thrust estimator "
+             "catches up."]
+    if sitl:
+        head += ["  SITL only (not in the hardware airframe): SIM_BAT_MIN_PCT 100 keeps the "
+                 "simulated battery",
+                 "    full (PX4's battery simulator drains it while armed) and COM_LOW_BAT_ACT 0 "
+                 "makes a",
+                 "    battery warning a warning only, so a simulated battery cannot end a "
+                 "test flight",
+                 "    with a return-to-launch right after take-off."]
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     if sitl:
-        lines += ["param set-default MAV_TYPE 2", "param set-default SYS_CTRL_ALLOC 0", ""]
-    lines += ["# Set mixer", f"set MIXER {mixer}"]
+        lines += ["param set-default MAV_TYPE 2", "param set-default SYS_CTRL_ALLOC 0"]
+    lines += [f"param set-default MPC_THR_HOVER {_param_float(hover.value)}"]
+    if sitl:
+        lines += ["param set-default SIM_BAT_MIN_PCT 100", "param set-default COM_LOW_BAT_ACT 0"]
+    lines += ["", "# Set mixer", f"set MIXER {mixer}"]
     if layout == "main4+aux4":
         lines += [f"set MIXER_AUX {mixer}",
                   "set PWM_OUT " + "".join(str(k + 1) for k in range(nm)),
@@ -334,6 +434,10 @@ class ModernConfig:
     params_out: tuple[Param, ...]  #: PWM_MAIN_* output functions and limits
     params_hil: tuple[Param, ...]  #: HIL_ACT_FUNCn
     emitted_effectiveness: np.ndarray  #: 6 x n, the matrix PX4 builds from params_ca
+    params_tune: tuple[Param, ...]  #: MC_YAW_TQ_CUTOFF, THR_MDL_FAC, MPC_THR_HOVER
+    hover: HoverThrust
+    yaw: YawLoop
+    full_effectiveness: np.ndarray  #: 6 x n, the model's, motors per unit thrust set-point
 
 
 def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
@@ -346,10 +450,12 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
     ``TRQ_Y = Mz / s_yaw``. PX4's Custom does not normalise roll/pitch/yaw, so these units make
     its allocation equal to the normalised one, and only its thrust normalisation applies.
     """
-    c = allocate_px4_custom(v, a)
+    factor = thrust_model_factor(v)
+    c = allocate_px4_custom(v, a, factor)
     s = c.command_wrench
     pos = np.array([r.position for r in v.rotors], float)
-    e_rep = px4_custom_effectiveness(a, pos)
+    e_rep = c.effectiveness  # per PX4 unit: motors per unit thrust set-point
+    full = per_thrust_setpoint(a, a.effectiveness, factor)
     params: list[Param] = [Param("CA_AIRFRAME", 9, INT32), Param("MAV_TYPE", 2, INT32),
                            Param("CA_ROTOR_COUNT", v.n_motors, INT32)]
     emitted = np.zeros_like(e_rep)
@@ -360,7 +466,7 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
             raise UserError(f"vehicle {v.name}: rotor {r.name} gives no thrust at hover")
         axis = f / thrust
         ct = thrust / s[0]
-        km = float(a.effectiveness[2, k] - e_rep[2, k]) / thrust / float(-axis[2]) \
+        km = float(full[2, k] - e_rep[2, k]) / thrust / float(-axis[2]) \
             if abs(axis[2]) > 1e-9 else 0.0
         for ax, val in zip("XYZ", pos[k]):
             params.append(Param(f"CA_ROTOR{k}_P{ax}", float(val), REAL32))
@@ -392,7 +498,11 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
         outs += [Param(f"PWM_MAIN_MIN{n + 1}", int(a.pwm_min[n]), INT32),
                  Param(f"PWM_MAIN_MAX{n + 1}", int(a.pwm_max[n]), INT32),
                  Param(f"PWM_MAIN_DIS{n + 1}", dis, INT32)]
-    return ModernConfig(a, c, tuple(params), tuple(outs), tuple(hil), clean(emitted))
+    hover = hover_thrust(a, factor)
+    tune = (Param("MC_YAW_TQ_CUTOFF", 0.0, REAL32), Param("THR_MDL_FAC", factor, REAL32),
+            Param("MPC_THR_HOVER", hover.value, REAL32))
+    return ModernConfig(a, c, tuple(params), tuple(outs), tuple(hil), clean(emitted), tune,
+                        hover, yaw_loop(v, a, c), clean(full))
 
 
 def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) -> list[str]:
@@ -407,12 +517,16 @@ def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str)
         "  PX4's Custom effectiveness builds, per rotor, moment CT (p x axis) and thrust",
         "  CT axis, and per surface the torque (TRQ_R, TRQ_P, TRQ_Y); it does not normalise",
         "  roll/pitch/yaw, and scales thrust by the mean thrust norm. With the physical",
-        "  positions and thrust axes, CT = (N per unit motor command) / s_rp and",
+        "  positions and thrust axes, CT = (N per unit motor thrust set-point) / s_rp and",
         "  TRQ = (N m per unit servo command) / (s_rp for roll and pitch, s_yaw for yaw),",
         f"  s_rp = {_g(c.command_wrench[0])} N m, s_yaw = {_g(c.command_wrench[2])} N m "
         "(one unit of command, as in the legacy mixers),",
         "  so PX4's pseudo-inverse gives the normalised allocation N below (torque commands",
         "  keep the meaning they have on a PX4 multicopter). CT is therefore in 1/m, not N.",
+        "  A motor's PX4 unit is its thrust set-point (0..1), which PX4 turns into the",
+        f"  control signal through THR_MDL_FAC = {_g(mc.hover.factor)} (below); the rotor "
+        "columns are the model's",
+        "  per-signal effectiveness divided by that model's slope at the hover signal.",
         "",
         "What this representation cannot express:",
         "  - servo columns are torque-only in PX4: the lateral forces a tilt creates are not",
@@ -429,17 +543,57 @@ def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str)
                                                 list(a.actuator_names))]
     out.append("N, the allocation PX4 computes from it (PX4 units per unit command):")
     out += ["    " + ln for ln in _matrix_lines(c.matrix, list(a.actuator_names), list(AXES))]
-    coup = c.coupling(a.effectiveness)
+    coup = c.coupling(mc.full_effectiveness)
     rank = int(np.linalg.matrix_rank(coup, tol=1e-6))
     out += _coupling_lines(c, "On the full model (with KM and tilt forces) this allocation "
-                           "gives", a.effectiveness)
+                           "gives", mc.full_effectiveness)
     out.insert(len(out) - 5, "(rows: axis produced / unit-command wrench; columns: command):")
     verdict = "controllable on all four axes" if rank == 4 else "NOT controllable on all axes"
     off = np.abs(coup - np.diag(np.diag(coup)))
     out.append(f"  rank {rank} of 4: {verdict};")
     out.append(f"  largest cross-coupling {_g(float(off.max()), 3)} of a unit command "
                "(the rate loop removes it).")
+    out += [""] + _tuning_lines(v, mc)
     return out
+
+
+def _tuning_lines(v: Vehicle, mc: ModernConfig) -> list[str]:
+    """Why MC_YAW_TQ_CUTOFF, THR_MDL_FAC and MPC_THR_HOVER have the values they have."""
+    y, h = mc.yaw, mc.hover
+    x0_pwm = [float(p) for p, kd in zip(mc.alloc.trim_pwm, mc.alloc.kinds) if kd == "motor"]
+    m0 = v.rotors[0].motor
+    return [
+        "Flight parameters (everything else keeps PX4's multicopter defaults):",
+        "  MC_YAW_TQ_CUTOFF 0: PX4 v1.15+ low-passes the yaw torque set-point at 2 Hz by",
+        "    default (against the torque of rotor acceleration when yaw comes from rotor",
+        "    speeds). Here yaw comes from the tilt servos, which already lag: first order,",
+        f"    tau = {_n(y.servo_tau, 3)} s, rate limit {_n(np.degrees(y.servo_rate), 4)} deg/s. "
+        "With PX4's default",
+        f"    MC_YAWRATE_P {PX4_YAWRATE_P:g} and s_yaw = {_n(y.torque_per_unit)} N m, "
+        f"Izz = {_n(y.izz, 4)} kg m^2 the yaw-rate",
+        f"    loop (P term, {PX4_RATE_LOOP_DT * 1e3:g} ms loop delay) crosses over at "
+        f"{_n(y.crossover_filtered, 3)} rad/s with a phase margin of",
+        f"    {_n(y.phase_margin_filtered, 2)} deg with the filter (PX4 v1.16.1 SITL: "
+        "yaw wobble, servo jitter) and at",
+        f"    {_n(y.crossover, 3)} rad/s with {_n(y.phase_margin, 2)} deg without it, as "
+        "on PX4 v1.13 (which has no such filter).",
+        "    So the filter is off and PX4's default yaw gains (MC_YAWRATE_P/I/D, MC_YAW_P)",
+        "    are kept: they give the same loop as the legacy mixers. A PX4 without the",
+        "    parameter (v1.14) reports it as not found and flies the same way.",
+        f"  THR_MDL_FAC {_n(h.factor)}: PX4's thrust model rel_thrust = f x^2 + (1 - f) x "
+        "fitted to the",
+        f"    model's static thrust T = kt (Kd (pwm - {_n(m0.pwm_zero)}))^2 (eqs. 2.3.4, "
+        "2.3.10) over the running",
+        "    range (least squares, relative to pwm_min..pwm_max).",
+        f"  MPC_THR_HOVER {_n(h.value)}: relative thrust at the hover trim, f x0^2 + "
+        f"(1 - f) x0 with",
+        f"    x0 = (PWM0 - pwm_min) / (pwm_max - pwm_min) = {_n(h.signal)} (PWM0 = "
+        f"{_n(float(np.mean(x0_pwm)), 5)} us)"
+        + (f"; clamped from {_n(h.unclamped)} to PX4's range" if h.value != round(
+            h.unclamped, 3) else "") + ".",
+        "    PX4's default 0.5 makes the vehicle sink after take-off until the hover",
+        "    thrust estimator catches up.",
+    ]
 
 
 def _param_lines(params: tuple[Param, ...]) -> list[str]:
@@ -473,6 +627,8 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
     head += _modern_head(v, src, mc, command)
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     lines += _param_lines(mc.params_ca)
+    lines += ["", "# Flight parameters (see the header)"]
+    lines += _param_lines(mc.params_tune)
     lines += ["", "# Outputs"]
     if sitl:
         lines += _param_lines(tuple(p for p in mc.params_out if "FUNC" in p.name))
@@ -493,7 +649,7 @@ def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) 
              "See the airframe file for the method and what the representation cannot express.",
              "", "Vehicle-Id Component-Id Name Value Type"]
     lines = _comment(head)
-    for p in mc.params_ca + mc.params_out + mc.params_hil:
+    for p in mc.params_ca + mc.params_tune + mc.params_out + mc.params_hil:
         lines.append(f"1\t1\t{p.name}\t{p.text()}\t{p.type}")
     return "\n".join(lines) + "\n"
 
