@@ -182,12 +182,18 @@ def test_px4_custom_effectiveness_reproduces_our_allocation(out, aliv3):
     params = read_params(out / "airframes" / "aliv3.params")
     assert params["CA_AIRFRAME"] == 9 and params["CA_SV_CS_COUNT"] == 4
     mix = px4_custom_mix(params)
-    ours = allocate_px4_custom(aliv3, allocate(aliv3)).matrix
+    # the model's motors: T = kt (Kd (pwm - 1000))^2 is PX4's thrust model with factor 1
+    assert params["THR_MDL_FAC"] == 1.0
+    ours = allocate_px4_custom(aliv3, allocate(aliv3), 1.0).matrix
     px4 = np.c_[mix[:, 0:3], -mix[:, 5]]  # thrust set-point is (0, 0, -T)
     assert np.allclose(px4, ours, atol=1.5e-3)  # PX4 zeroes entries below 1e-3
     assert np.allclose(mix[:, 3:5], 0)  # no lateral-force authority in PX4's matrix
-    # under it the ALIV3 stays controllable on all four axes (true model with KM and tilts)
-    e = allocate(aliv3).effectiveness
+    # under it the ALIV3 stays controllable on all four axes (true model with KM and tilts,
+    # motors per unit thrust set-point: d signal / d thrust = 1 / (2 x0) at hover)
+    a = allocate(aliv3)
+    x0 = (a.trim_pwm[0] - 1000.0) / 1000.0
+    e = a.effectiveness.copy()
+    e[:, 0:4] /= 2 * x0
     w = e @ px4
     m = np.vstack([w[0:3], -w[5:6]])
     assert np.linalg.matrix_rank(m) == 4
@@ -247,5 +253,48 @@ def test_vehicle_with_all_rotors_tilting_about_y_gives_sensible_files(tmp_path):
     s = [gains(x) for x in aux.mixers]
     assert s[1][Y] * s[3][Y] < 0
     mix = px4_custom_mix(read_params(tmp_path / "airframes" / "quad_all_tilt_y.params"))
-    ours = allocate_px4_custom(v, allocate(v)).matrix
+    pars = read_params(tmp_path / "airframes" / "quad_all_tilt_y.params")
+    ours = allocate_px4_custom(v, allocate(v), pars["THR_MDL_FAC"]).matrix
     assert np.allclose(np.c_[mix[:, 0:3], -mix[:, 5]], ours, atol=1.5e-3)
+
+
+def test_flight_parameters_from_the_model_trim(out, aliv3):
+    from tiltquad_px4.allocation import thrust_model_factor
+    from tiltquad_px4.px4.generate import modern_config
+
+    x0 = (linearize(aliv3).trim.pwm[0] - 1000.0) / 1000.0  # motor signal at hover
+    # T = kt (Kd (pwm - pwm_zero))^2 with pwm_zero = pwm_min: PX4's model with factor 1
+    assert thrust_model_factor(aliv3) == 1.0
+    sitl = script_params(out / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3")
+    assert sitl["THR_MDL_FAC"] == 1.0
+    assert sitl["MPC_THR_HOVER"] == pytest.approx(x0 ** 2, abs=1e-3)  # ~0.383
+    assert sitl["MC_YAW_TQ_CUTOFF"] == 0.0
+    for path in (out / "airframes" / "legacy" / "init.d" / "airframes" / "4100_tiltquadrotor",
+                 out / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3"):
+        assert script_params(path)["MPC_THR_HOVER"] == pytest.approx(x0, abs=1e-3)  # ~0.619
+    hw = script_params(out / "airframes" / "legacy" / "init.d" / "airframes" /
+                       "4100_tiltquadrotor")
+    legacy_sitl = script_params(out / "airframes" / "legacy" / "init.d-posix" / "airframes" /
+                                "14100_aliv3")
+    assert legacy_sitl["SIM_BAT_MIN_PCT"] == 100 and legacy_sitl["COM_LOW_BAT_ACT"] == 0
+    assert "SIM_BAT_MIN_PCT" not in hw and "COM_LOW_BAT_ACT" not in hw
+    # PX4's 2 Hz yaw torque filter on top of the servo lag leaves little phase margin
+    y = modern_config(aliv3, allocate(aliv3)).yaw
+    assert y.servo_tau == pytest.approx(0.10)
+    assert y.phase_margin_filtered < 25.0 < 40.0 < y.phase_margin
+
+
+def test_thrust_model_factor_fits_a_linear_motor(tmp_path):
+    from tiltquad_px4.allocation import thrust_model_factor
+    from tiltquad_px4.vehicle import load_vehicle
+
+    # pwm_zero far below pwm_min: T ~ (pwm - pwm_zero)^2 is nearly linear over 1000..2000 us
+    # (not a real ESC; only the fit is checked)
+    text = (Path(__file__).resolve().parents[1] / "tiltquad_px4" / "vehicles" /
+            "aliv3.toml").read_text()
+    text = text.replace("pwm_zero = 1000 ", "pwm_zero = -20000 ").replace(
+        "dead_zone_us = 1050", "dead_zone_us = 1000")
+    path = tmp_path / "lin.toml"
+    path.write_text(text)
+    # relative thrust ((21 + x)^2 - 21^2) / (22^2 - 21^2) = (42 x + x^2) / 43: factor 1/43
+    assert thrust_model_factor(load_vehicle(path)) == round(1 / 43, 3)

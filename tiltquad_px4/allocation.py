@@ -231,9 +231,9 @@ def relative_thrust(signal: np.ndarray | float, factor: float) -> np.ndarray:
 def thrust_model_factor(v: Vehicle, samples: int = 201) -> float:
     """PX4's ``THR_MDL_FAC`` that fits the model's static thrust curve (eqs. 2.3.4, 2.3.10:
     ``w = Kd (pwm - pwm_zero)``, ``T = kt w^2``), least squares over the motor's running
-    range (pwm >= the dead zone), with thrust and signal relative to ``pwm_max`` and
-    ``pwm_min``; clamped to PX4's range 0..1. For a motor with ``pwm_zero = pwm_min`` the
-    curve is exactly ``(x)^2`` and the factor is 1."""
+    range (pwm >= the dead zone), with thrust and signal relative to their values at
+    ``pwm_min`` and ``pwm_max``; clamped to PX4's range 0..1. For a motor with
+    ``pwm_zero = pwm_min`` the curve is exactly ``x^2`` and the factor is 1."""
     num = den = 0.0
     for r in v.rotors:
         m = r.motor
@@ -242,7 +242,8 @@ def thrust_model_factor(v: Vehicle, samples: int = 201) -> float:
         pwm = np.linspace(start, m.pwm_max, samples)
         x = (pwm - m.pwm_min) / span
         w = np.maximum(pwm - m.pwm_zero, 0.0)
-        rel = (w / (m.pwm_max - m.pwm_zero)) ** 2
+        t_lo = max(m.pwm_min - m.pwm_zero, 0.0) ** 2
+        rel = (w ** 2 - t_lo) / ((m.pwm_max - m.pwm_zero) ** 2 - t_lo)
         basis = x * x - x
         num += float(np.sum((rel - x) * basis))
         den += float(np.sum(basis * basis))
