@@ -205,6 +205,8 @@ def test_modern_airframes_and_params_agree(out):
     hw = script_params(out / "airframes" / "init.d" / "airframes" / "14100_aliv3_tiltquad")
     sitl = script_params(out / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3")
     assert hw == pytest.approx(params)
+    assert sitl.pop("EKF2_GPS_CTRL") == 5  # SITL only: baro height, no GNSS altitude
+    assert "EKF2_GPS_CTRL" not in params and "EKF2_GPS_CTRL" not in hw
     assert {k: v for k, v in params.items() if not k.startswith(("HIL_", "PWM_MAIN_M",
                                                                   "PWM_MAIN_D"))} == sitl
     for n, func in enumerate([101, 102, 103, 104, 201, 202, 203, 204], start=1):

@@ -418,6 +418,10 @@ class Param:
         return _param_float(float(self.value))
 
 
+#: modern SITL airframe only: height from the barometer (no GNSS altitude), see the header
+SITL_ONLY_MODERN = (Param("EKF2_GPS_CTRL", 5, INT32),)
+
+
 def _param_float(x: float) -> str:
     x = float(np.float32(x)) + 0.0
     s = f"{x:.7g}"
@@ -625,10 +629,23 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
         head += ["Hardware airframe (init.d/airframes). PWM_MAIN_FUNCn drive the board's "
                  "outputs; HIL_ACT_FUNCn the same", "functions in HITL.", ""]
     head += _modern_head(v, src, mc, command)
+    if sitl:
+        gps = v.sensors.gps
+        head += ["  SITL only (not in the hardware airframe or the .params file):",
+                 "    EKF2_GPS_CTRL 5 (lon/lat and 3D velocity, no GNSS altitude): the "
+                 "simulated GPS's",
+                 f"    altitude has white noise of {_n(gps.position_noise[2])} m (1 sigma) "
+                 f"per fix at {_n(gps.rate)} Hz, which PX4 v1.16 fuses",
+                 "    by default (bit 1) and which made the hover wander by about +-0.1 m at "
+                 "0.2 Hz;",
+                 "    height then comes from the barometer, as with PX4 v1.13's defaults."]
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     lines += _param_lines(mc.params_ca)
     lines += ["", "# Flight parameters (see the header)"]
     lines += _param_lines(mc.params_tune)
+    if sitl:
+        lines += ["", "# SITL only (see the header)"]
+        lines += _param_lines(SITL_ONLY_MODERN)
     lines += ["", "# Outputs"]
     if sitl:
         lines += _param_lines(tuple(p for p in mc.params_out if "FUNC" in p.name))
