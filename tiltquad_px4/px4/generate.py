@@ -49,7 +49,7 @@ INT32, REAL32 = 6, 9  #: MAV_PARAM_TYPE of a QGC .params line
 AXIS_TEXT = {(1.0, 0.0, 0.0): "x", (0.0, 1.0, 0.0): "y", (0.0, 0.0, 1.0): "z"}
 #: PX4's default yaw-rate P gain (MC_YAWRATE_P, v1.13 and v1.16), kept by the airframes
 PX4_YAWRATE_P = 0.2
-#: PX4's default yaw torque low-pass (MC_YAW_TQ_CUTOFF, Hz; v1.15+), disabled by the airframes
+#: PX4's default yaw torque low-pass (MC_YAW_TQ_CUTOFF, Hz; v1.16+), disabled by the airframes
 PX4_YAW_TQ_CUTOFF_HZ = 2.0
 #: PX4's rate-loop period in SITL (the 250 Hz gyro), s
 PX4_RATE_LOOP_DT = 0.004
@@ -568,7 +568,7 @@ def _tuning_lines(v: Vehicle, mc: ModernConfig) -> list[str]:
     m0 = v.rotors[0].motor
     return [
         "Flight parameters (everything else keeps PX4's multicopter defaults):",
-        "  MC_YAW_TQ_CUTOFF 0: PX4 v1.15+ low-passes the yaw torque set-point at 2 Hz by",
+        "  MC_YAW_TQ_CUTOFF 0: PX4 v1.16+ low-passes the yaw torque set-point at 2 Hz by",
         "    default (against the torque of rotor acceleration when yaw comes from rotor",
         "    speeds). Here yaw comes from the tilt servos, which already lag: first order,",
         f"    tau = {_n(y.servo_tau, 3)} s, rate limit {_n(np.degrees(y.servo_rate), 4)} deg/s. "
@@ -583,7 +583,7 @@ def _tuning_lines(v: Vehicle, mc: ModernConfig) -> list[str]:
         "on PX4 v1.13 (which has no such filter).",
         "    So the filter is off and PX4's default yaw gains (MC_YAWRATE_P/I/D, MC_YAW_P)",
         "    are kept: they give the same loop as the legacy mixers. A PX4 without the",
-        "    parameter (v1.14) reports it as not found and flies the same way.",
+        "    parameter (v1.14, v1.15) reports it as not found and flies the same way.",
         f"  THR_MDL_FAC {_n(h.factor)}: PX4's thrust model rel_thrust = f x^2 + (1 - f) x "
         "fitted to the",
         f"    model's static thrust T = kt (Kd (pwm - {_n(m0.pwm_zero)}))^2 (eqs. 2.3.4, "
