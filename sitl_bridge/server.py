@@ -226,9 +226,17 @@ class _Session:
             r, _, _ = select.select([self.conn], [], [], timeout_s)
             if not r:
                 return False
+        return self._receive(socket.MSG_DONTWAIT)
+
+    def _wait_data(self) -> None:
+        """Blocking read (at most ``_RECV_TIMEOUT_S``) in one system call, then handle it."""
+        self._receive(0)
+
+    def _receive(self, flags: int) -> bool:
+        """One ``recv`` with ``flags``; handle every message in it. False if nothing came."""
         try:
-            data = self.conn.recv(65536, socket.MSG_DONTWAIT)
-        except BlockingIOError:
+            data = self.conn.recv(65536, flags)
+        except (BlockingIOError, TimeoutError):
             return False
         except (ConnectionResetError, OSError) as exc:
             raise PeerClosed(str(exc)) from exc
@@ -237,19 +245,6 @@ class _Session:
         for m in self.link.feed(data):
             self._handle(m)
         return True
-
-    def _wait_data(self) -> None:
-        """Blocking read (at most ``_RECV_TIMEOUT_S``) in one system call, then handle it."""
-        try:
-            data = self.conn.recv(65536)
-        except (BlockingIOError, TimeoutError):
-            return
-        except (ConnectionResetError, OSError) as exc:
-            raise PeerClosed(str(exc)) from exc
-        if not data:
-            raise PeerClosed("connection closed")
-        for m in self.link.feed(data):
-            self._handle(m)
 
     def _handle(self, m) -> None:
         mid = m.get_msgId()
