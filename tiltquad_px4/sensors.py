@@ -58,6 +58,10 @@ def altitude_from_pressure(pressure_pa: np.ndarray | float, sea_level_pressure: 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of (3,) or (n, 3) arrays (faster than np.cross for small arrays)."""
+    if a.ndim == 1 and b.ndim == 1:  # one sample: plain floats beat array ops here
+        ax, ay, az = a.tolist()
+        bx, by, bz = b.tolist()
+        return np.array((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx))
     return np.stack(
         (a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
          a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
