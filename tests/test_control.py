@@ -18,11 +18,11 @@ from tiltquad_px4.control import (
     LqrController,
     bryson,
     design_lqr,
-    euler_to_quaternion,
     loop_margins,
     lqr,
     quaternion_error,
 )
+from tiltquad_px4.dynamics import quaternion_from_euler
 from tiltquad_px4.linear import linearize
 from tiltquad_px4.vehicle import load_vehicle
 
@@ -119,15 +119,15 @@ def test_dead_band_compensator_behaves_as_a_quantiser():
 
 
 def test_cascade_signs_and_quaternion_error():
-    q = euler_to_quaternion(0.0, 0.0, 0.0)
+    q = quaternion_from_euler(0.0, 0.0, 0.0)
     for axis in range(3):
         ang = np.zeros(3)
         ang[axis] = math.radians(8.0)
         # a rotation about one body axis: the error is that rotation (PX4: 2 vec(q^-1 q_sp))
         # exactly 2 sin(a/2) about that axis
-        np.testing.assert_allclose(quaternion_error(q, euler_to_quaternion(*ang)),
+        np.testing.assert_allclose(quaternion_error(q, quaternion_from_euler(*ang)),
                                    2 * np.sin(ang / 2), atol=1e-12)
-    q_sp = euler_to_quaternion(math.radians(5), math.radians(-3), math.radians(10))
+    q_sp = quaternion_from_euler(math.radians(5), math.radians(-3), math.radians(10))
     c = CascadeController()
     rates_sp = c.attitude(q, q_sp)
     assert rates_sp[0] > 0 and rates_sp[1] < 0 and rates_sp[2] > 0

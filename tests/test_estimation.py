@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from tiltquad_px4.dynamics import euler_from_quaternion, quaternion_from_euler, rotation_matrix
 from tiltquad_px4.estimation import (
     Q_EKF,
     R_EKF,
@@ -15,10 +16,7 @@ from tiltquad_px4.estimation import (
     QuaternionAttitudeFilter,
     ThesisAltitudeKf,
     ThesisAttitudeEkf,
-    euler_to_quat,
     magnetometer_angles,
-    quat_to_euler,
-    quat_to_rotation,
 )
 
 G = 9.81
@@ -27,12 +25,12 @@ DEG = math.pi / 180
 
 
 def rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    return quat_to_rotation(euler_to_quat(np.array([roll, pitch, yaw])))
+    return rotation_matrix(quaternion_from_euler(roll, pitch, yaw))
 
 
 def test_euler_quaternion_round_trip_and_zyx_order():
     e = np.array([0.3, -0.2, 2.5])
-    np.testing.assert_allclose(quat_to_euler(euler_to_quat(e)), e, atol=1e-12)
+    np.testing.assert_allclose(euler_from_quaternion(quaternion_from_euler(*e)), e, atol=1e-12)
     # ZYX: pure yaw of 90 deg maps body x to NED east
     np.testing.assert_allclose(rotation(0, 0, math.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
 

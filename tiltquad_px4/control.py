@@ -313,15 +313,6 @@ def quaternion_error(q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
     return np.array([s * x, s * y, s * z])
 
 
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """(w, x, y, z) of the ZYX Euler angles (eq. 2.5.9's rotation, body -> NED)."""
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
-
-
 class CascadeController:
     """PX4-style cascaded attitude (P on quaternion error) + rate (PID) + altitude controller.
 

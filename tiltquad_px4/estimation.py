@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tiltquad_px4.dynamics import euler_from_quaternion, quaternion_from_euler, rotation_matrix
+
 #: eq. 4.4.14
 Q_EKF = (0.02, 0.02, 5.0)
 R_EKF = (0.093, 0.088, 0.245, 0.301, 0.196, 0.054, 0.054, 0.029)
@@ -108,33 +110,6 @@ def _rotate(q: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     return out / math.sqrt(out @ out)
 
 
-def quat_to_rotation(q: np.ndarray) -> np.ndarray:
-    """Body -> NED rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def quat_to_euler(q: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles [roll, pitch, yaw] of a quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
-
-
-def euler_to_quat(e: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z) of ZYX Euler angles [roll, pitch, yaw]."""
-    cr, sr = np.cos(e[0] / 2), np.sin(e[0] / 2)
-    cp, sp = np.cos(e[1] / 2), np.sin(e[1] / 2)
-    cy, sy = np.cos(e[2] / 2), np.sin(e[2] / 2)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
-
-
 @dataclass(frozen=True)
 class ComplementaryGains:
     """Gains of :class:`QuaternionAttitudeFilter` [1/s] and the accelerometer gate [m/s^2]."""
@@ -164,7 +139,7 @@ class QuaternionAttitudeFilter:
         f = np.asarray(field_ned, dtype=float)
         self.field_dir = f / np.linalg.norm(f)
         self.gains = gains
-        self.q = euler_to_quat(np.zeros(3) if euler0 is None else np.asarray(euler0, float))
+        self.q = quaternion_from_euler(*(np.zeros(3) if euler0 is None else euler0))
         self.bias = np.zeros(3)
         self._t = 0.0
 
@@ -206,7 +181,7 @@ class QuaternionAttitudeFilter:
         self._t += dt
         # propagate with the gyro first: the magnetometer sample is the newest of the period
         self.q = _rotate(self.q, (gyro - self.bias) * dt)
-        R = quat_to_rotation(self.q)
+        R = rotation_matrix(self.q)
         err = np.zeros(3)
         if mag is not None:
             m = mag / np.linalg.norm(mag)
@@ -221,12 +196,12 @@ class QuaternionAttitudeFilter:
         if boost == 1.0:
             self.bias -= gn.k_bias * err * dt
         self.q = _rotate(self.q, err * dt)
-        return quat_to_euler(self.q)
+        return euler_from_quaternion(self.q)
 
     @property
     def euler(self) -> np.ndarray:
         """Current [roll, pitch, yaw] estimate [rad]."""
-        return quat_to_euler(self.q)
+        return euler_from_quaternion(self.q)
 
 
 class ThesisAltitudeKf:

@@ -30,7 +30,7 @@ from tiltquad_px4.control import (
     LqrWeights,
     design_lqr,
 )
-from tiltquad_px4.dynamics import Plant, quaternion_from_euler
+from tiltquad_px4.dynamics import Plant, euler_from_quaternion, quaternion_from_euler
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.estimation import (
     AcceleratedAltitudeKf,
@@ -122,14 +122,6 @@ def _quat_rotations(q: np.ndarray) -> np.ndarray:
     R[:, 2, 1] = 2 * (y * z + w * x)
     R[:, 2, 2] = 1 - 2 * (x * x + y * y)
     return R
-
-
-def _euler(q: np.ndarray) -> tuple[float, float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 class ReferenceGenerator:
@@ -390,7 +382,7 @@ class Simulation:
                     alt_thesis = kf_thesis.update(baro_h)
                 # ---- state for the controllers
                 xt = truth[-1]
-                eul_true = _euler(xt[6:10])
+                eul_true = tuple(euler_from_quaternion(xt[6:10]))
                 if cfg.estimator == "truth":
                     eul, rates = eul_true, xt[10:13]
                     h_est, vz_up = -xt[2], -xt[5]
@@ -492,7 +484,7 @@ class Simulation:
         return np.clip(np.asarray(self.mixer(cmd), dtype=float), self.pwm_min, self.pwm_max)
 
     def _emit_truth(self, emit: Sink, t: float, row: np.ndarray) -> None:
-        r, p, y = _euler(row[6:10])
+        r, p, y = euler_from_quaternion(row[6:10])
         emit("/truth/state", t, {
             "roll": r, "pitch": p, "yaw": y,
             "x": float(row[0]), "y": float(row[1]), "z": float(row[2]),
