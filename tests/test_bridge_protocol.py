@@ -34,6 +34,15 @@ def _sensors_until(px4: FakePx4, t_us: int) -> list:
             return out
 
 
+def _answer_until_closed(px4: FakePx4, t_us: int, controls: list) -> None:
+    """Answer every HIL_SENSOR with the same armed controls until the bridge stops."""
+    while px4.raw(px4.controls(t_us, controls, armed=True)):
+        m = px4.recv_type("HIL_SENSOR", 2.0)
+        if m is None:
+            return
+        t_us = m.time_usec
+
+
 def test_handshake_rates_and_free_run(aliv3, tmp_path):
     bt = BridgeThread(aliv3, _cfg(duration_s=2.0, record_path=str(tmp_path / "r.mcap")))
     px4 = FakePx4(bt.port)
@@ -165,14 +174,7 @@ def test_nan_and_out_of_range_controls(aliv3, policy):
     px4 = FakePx4(bt.port)
     m = _sensors_until(px4, 1_000_000)[-1]
     bad = [math.nan, 1.7, 0.2, -0.4] + [2.0, -3.0, 0.0, 0.0] + [0.0] * 8
-    t = m.time_usec
-    while True:
-        if not px4.raw(px4.controls(t, bad, armed=True)):
-            break
-        m = px4.recv_type("HIL_SENSOR", 2.0)
-        if m is None:
-            break
-        t = m.time_usec
+    _answer_until_closed(px4, m.time_usec, bad)
     px4.close()
     bt.join()
     assert bt.error is None
@@ -213,14 +215,7 @@ def test_channel_map_applies(aliv3):
     ctl = [0.0] * 16
     ctl[7] = 0.5            # motor 1
     ctl[0] = -1.0           # servo theta4
-    t = m.time_usec
-    while True:
-        if not px4.raw(px4.controls(t, ctl, armed=True)):
-            break
-        m = px4.recv_type("HIL_SENSOR", 2.0)
-        if m is None:
-            break
-        t = m.time_usec
+    _answer_until_closed(px4, m.time_usec, ctl)
     px4.close()
     bt.join()
     pwm = np.array(bt.sessions[0].final_pwm)
