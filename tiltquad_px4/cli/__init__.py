@@ -25,8 +25,12 @@ GROUPS = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every command group registered."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every command group registered, or only group ``only``.
+
+    Each group's module imports the parts of the library it needs, some of them heavy
+    (numba, scipy); registering only the group being run keeps start-up to what it uses.
+    """
     parser = argparse.ArgumentParser(
         prog="tiltquad-px4",
         description="Model, PX4 configuration, HIL/SITL bridge and log tools for tilt-rotors.",
@@ -35,14 +39,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="group", metavar="COMMAND")
     sub.required = True
     for name in GROUPS:
-        importlib.import_module(f"tiltquad_px4.cli.{name}").register(sub)
+        if only is None or name == only:
+            importlib.import_module(f"tiltquad_px4.cli.{name}").register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 user error, 130 interrupted)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else argv
+    first = next((w for w in words if not w.startswith("-")), None)
+    parser = build_parser(first if first in GROUPS else None)
+    args = parser.parse_args(words)
     try:
         return int(args.func(args) or 0)
     except UserError as exc:
