@@ -24,6 +24,7 @@ from sitl_bridge.link import (
     MAG_FIELDS,
     MavlinkLink,
 )
+from tiltquad_px4.dynamics import ned_to_body
 from tiltquad_px4.sensors import SensorSuite, altitude_from_pressure, ned_to_geodetic
 
 #: UTC time of simulated time zero in HIL_GPS (PX4 stores it as time_utc_usec): 2026-01-01
@@ -125,7 +126,7 @@ class SensorFeed:
             fields |= MAG_FIELDS
         if self.baro_schedule.due(t_us):
             pressure = su.barometer.measure(plant)
-            altitude = self.home.altitude_m - float(plant.position[2])
+            altitude = self._alt0 - float(plant.position[2])
             temperature = 15.0 - 0.0065 * altitude          # ISA lapse rate
             fields |= BARO_FIELDS
         if self.gps_schedule.due(t_us):
@@ -137,7 +138,7 @@ class SensorFeed:
         zero = (0.0, 0.0, 0.0)
         if s.pressure_pa is not None:
             p_hpa = s.pressure_pa / 100.0
-            p_alt = float(altitude_from_pressure(s.pressure_pa, self.sea_level_pressure))
+            p_alt = altitude_from_pressure(float(s.pressure_pa), self.sea_level_pressure)
         else:
             p_hpa = p_alt = 0.0
         out = link.hil_sensor(s.time_us, s.accel, s.gyro, s.mag if s.mag is not None else zero,
@@ -149,11 +150,11 @@ class SensorFeed:
                                 g.longitude_deg, g.altitude_m,
                                 self.eph_m, self.epv_m, g.velocity_ned)
         if self.state_schedule.due(s.time_us):
-            n, e, d = plant.position
+            n, e, d = plant.position.tolist()
             lat = self._lat0 + n * self._deg_per_m_n
             lon = self._lon0 + e * self._deg_per_m_e
             alt = self._alt0 - d
-            accel_body = plant.rotation.T @ plant.acceleration
+            accel_body = ned_to_body(plant.quaternion, plant.acceleration)
             out += link.hil_state_quaternion(s.time_us, plant.quaternion, plant.rates, lat, lon,
                                              alt, plant.velocity, accel_body)
         return out

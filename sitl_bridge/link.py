@@ -123,10 +123,11 @@ class MavlinkLink:
                    pressure_alt_m: float, temperature_c: float, fields_updated: int,
                    sensor_id: int = 0) -> bytes:
         """HIL_SENSOR (107): SI units, body FRD, pressure in hPa (section 2.1)."""
+        ax, ay, az = _floats3(accel)
+        gx, gy, gz = _floats3(gyro)
+        mx, my, mz = _floats3(mag)
         return self.mav.hil_sensor_encode(
-            int(time_usec), float(accel[0]), float(accel[1]), float(accel[2]),
-            float(gyro[0]), float(gyro[1]), float(gyro[2]),
-            float(mag[0]), float(mag[1]), float(mag[2]),
+            int(time_usec), ax, ay, az, gx, gy, gz, mx, my, mz,
             float(abs_pressure_hpa), 0.0, float(pressure_alt_m), float(temperature_c),
             int(fields_updated), int(sensor_id)).pack(self.mav)
 
@@ -146,16 +147,25 @@ class MavlinkLink:
     def hil_state_quaternion(self, time_usec: int, quaternion, rates, lat_deg: float,
                              lon_deg: float, alt_m: float, vel_ned, accel_body) -> bytes:
         """HIL_STATE_QUATERNION (115): ground truth; accelerations in mG (section 2.3)."""
-        vn, ve, vd = (float(v) for v in vel_ned)
+        vn, ve, vd = _floats3(vel_ned)
         k = 1000.0 / 9.80665
-        ax, ay, az = (float(a) * k for a in accel_body)
-        w = rates
+        ax, ay, az = _floats3(accel_body)
+        p, q, r = _floats3(rates)
+        quat = quaternion.tolist() if hasattr(quaternion, "tolist") else list(quaternion)
         return self.mav.hil_state_quaternion_encode(
-            int(time_usec), [float(q) for q in quaternion], float(w[0]), float(w[1]),
-            float(w[2]), int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
+            int(time_usec), quat, p, q, r, int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
             int(round(alt_m * 1000.0)), _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0),
-            _u16(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 0, _i16(ax), _i16(ay),
-            _i16(az)).pack(self.mav)
+            _u16(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 0, _i16(ax * k),
+            _i16(ay * k), _i16(az * k)).pack(self.mav)
+
+
+def _floats3(v) -> tuple[float, float, float]:
+    """Three Python floats from a (3,) array or sequence (array indexing is slow per item)."""
+    if hasattr(v, "tolist"):
+        x, y, z = v.tolist()
+    else:
+        x, y, z = v
+    return float(x), float(y), float(z)
 
 
 def _u16(v: float) -> int:

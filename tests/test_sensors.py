@@ -178,3 +178,36 @@ def test_suite_from_the_aliv3_file_reads_a_plant_at_rest():
                                v.sensors.magnetometer.field_ned, atol=1e-3)
     assert np.mean([s.barometer.measure(p) for _ in range(500)]) == pytest.approx(100129.4,
                                                                                   abs=1.0)
+
+
+def test_single_sample_measure_equals_the_array_model():
+    """measure() (plain floats, one sample) gives what sample() (arrays) gives for the same
+    truth and the same noise draws, at random states, in saturation and with NaN."""
+    from tiltquad_px4.dynamics import Plant
+    from tiltquad_px4.vehicle import load_vehicle
+
+    v = load_vehicle("aliv3")
+    p = Plant(v)
+    rng = np.random.default_rng(7)
+    sensors = [(Accelerometer, ACCEL,
+                lambda s: s.sample(p.specific_force(), p.rates, p.angular_acceleration)),
+               (Gyroscope, GYRO, lambda s: s.sample(p.rates)),
+               (Magnetometer, MAG, lambda s: s.sample(p.rotation)),
+               (Barometer, BARO, lambda s: s.sample(p.position[2]))]
+    for trial in range(200):
+        q = rng.normal(size=4)
+        p.state[6:10] = q / np.linalg.norm(q)
+        scale = 100.0 if trial % 10 == 0 else 3.0           # every 10th: beyond the ranges
+        p.state[0:6] = rng.normal(size=6) * scale
+        p.state[10:13] = rng.normal(size=3) * scale
+        p._acc[:] = rng.normal(size=6) * scale
+        if trial == 199:
+            p.state[10] = np.nan
+        for cls, cfg, reference in sensors:
+            fast, slow = cls(cfg, np.random.default_rng(trial)), cls(cfg,
+                                                                     np.random.default_rng(trial))
+            got, want = fast.measure(p), reference(slow)
+            if cls is Magnetometer:      # R^T N by matrix product vs. plain floats: 1 ulp apart
+                np.testing.assert_allclose(got, want, rtol=0, atol=MAG.resolution * 1.001)
+            else:
+                np.testing.assert_array_equal(got, want)

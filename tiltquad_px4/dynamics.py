@@ -328,6 +328,22 @@ def rotation_matrix(q: np.ndarray) -> np.ndarray:
     return r
 
 
+def ned_to_body(q: np.ndarray, v: np.ndarray) -> tuple[float, float, float]:
+    """R^T v for the body->NED rotation R of quaternion (w, x, y, z), in plain floats.
+
+    The same entries as :func:`rotation_matrix`, for single vectors where building the matrix
+    costs more than the product (sensor readings of one sample).
+    """
+    qw, qx, qy, qz = q.tolist()
+    vx, vy, vz = v.tolist() if isinstance(v, np.ndarray) else v
+    return ((1.0 - 2.0 * (qy * qy + qz * qz)) * vx + 2.0 * (qx * qy + qw * qz) * vy
+            + 2.0 * (qx * qz - qw * qy) * vz,
+            2.0 * (qx * qy - qw * qz) * vx + (1.0 - 2.0 * (qx * qx + qz * qz)) * vy
+            + 2.0 * (qy * qz + qw * qx) * vz,
+            2.0 * (qx * qz + qw * qy) * vx + 2.0 * (qy * qz - qw * qx) * vy
+            + (1.0 - 2.0 * (qx * qx + qy * qy)) * vz)
+
+
 def rotation_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """S(phi, theta, psi) of eq. 2.5.9 (with the corrected row 1, column 2 entry)."""
     cf, sf = math.cos(roll), math.sin(roll)
@@ -509,8 +525,8 @@ class Plant:
 
     def specific_force(self) -> np.ndarray:
         """What an ideal accelerometer at the CG reads: R^T (a - g), body FRD (eq. 2.6.1)."""
-        g = np.array([0.0, 0.0, self.vehicle.gravity])
-        return self.rotation.T @ (self.acceleration - g)
+        ax, ay, az = self._acc[0:3].tolist()
+        return np.array(ned_to_body(self.state[6:10], (ax, ay, az - self.vehicle.gravity)))
 
 
 class BatchPlant:

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from tiltquad_px4.dynamics import ned_to_body
+
 #: ISA barometric formula constants of eq. 2.6.6
 BARO_SCALE_HEIGHT_M = 44330.0
 BARO_EXPONENT = 5.255
@@ -37,6 +39,14 @@ def quantise(x: np.ndarray | float, resolution: float) -> np.ndarray | float:
     return np.round(np.asarray(x) / resolution) * resolution
 
 
+def _finish(x: float, lo: float, hi: float, resolution: float) -> float:
+    """Saturate and quantise one float exactly as ``quantise(np.clip(x, lo, hi), res)`` does."""
+    if x != x:                                     # NaN passes through, as in np.clip
+        return x
+    x = lo if x < lo else hi if x > hi else x
+    return round(x / resolution) * resolution if resolution > 0.0 else x
+
+
 def noise_sigma(noise_density: float, bandwidth: float) -> float:
     """Per-sample standard deviation of white noise: density * sqrt(bandwidth)."""
     return float(noise_density) * float(np.sqrt(bandwidth))
@@ -45,14 +55,18 @@ def noise_sigma(noise_density: float, bandwidth: float) -> float:
 def pressure_at_altitude(altitude_m: np.ndarray | float, sea_level_pressure: float
                          ) -> np.ndarray | float:
     """Static pressure [Pa] at an altitude above mean sea level [m], eq. 2.6.6 without noise."""
-    ratio = 1.0 - np.asarray(altitude_m) / BARO_SCALE_HEIGHT_M
+    if not isinstance(altitude_m, float):        # a float stays a float (one sample: faster)
+        altitude_m = np.asarray(altitude_m)
+    ratio = 1.0 - altitude_m / BARO_SCALE_HEIGHT_M
     return sea_level_pressure * ratio**BARO_EXPONENT
 
 
 def altitude_from_pressure(pressure_pa: np.ndarray | float, sea_level_pressure: float
                            ) -> np.ndarray | float:
     """Altitude above mean sea level [m] from a pressure [Pa]: the inverse of eq. 2.6.6."""
-    ratio = np.asarray(pressure_pa) / sea_level_pressure
+    if not isinstance(pressure_pa, float):
+        pressure_pa = np.asarray(pressure_pa)
+    ratio = pressure_pa / sea_level_pressure
     return BARO_SCALE_HEIGHT_M * (1.0 - ratio ** (1.0 / BARO_EXPONENT))
 
 
@@ -68,6 +82,15 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
          a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]),
         axis=-1,
     )
+
+
+def _finish3(ideal: tuple[float, float, float], sigma: float, rng: np.random.Generator,
+             lo: float, hi: float, resolution: float) -> np.ndarray:
+    """One 3-axis reading: ideal + sigma * N(0, 1), saturated, quantised (section 2.7.4)."""
+    nx, ny, nz = rng.standard_normal(3).tolist()
+    return np.array((_finish(ideal[0] + sigma * nx, lo, hi, resolution),
+                     _finish(ideal[1] + sigma * ny, lo, hi, resolution),
+                     _finish(ideal[2] + sigma * nz, lo, hi, resolution)))
 
 
 class Accelerometer:
@@ -87,6 +110,7 @@ class Accelerometer:
         self.rate = float(config.rate)
         self.period = 1.0 / self.rate
         self._rng = rng
+        self._position = tuple(self.position.tolist())
 
     def ideal(self, specific_force_cg: np.ndarray, rates: np.ndarray,
               angular_acceleration: np.ndarray) -> np.ndarray:
@@ -105,8 +129,21 @@ class Accelerometer:
         return quantise(np.clip(a, -self.range, self.range), self.resolution)
 
     def measure(self, plant: Any) -> np.ndarray:
-        """Reading from a plant's current truth (``specific_force()``, ``rates``, ...)."""
-        return self.sample(plant.specific_force(), plant.rates, plant.angular_acceleration)
+        """Reading from a plant's current truth (``specific_force()``, ``rates``, ...).
+
+        The same arithmetic as :meth:`sample` for one sample, in plain floats (a simulator
+        link reads one sample per period, where array overhead would dominate).
+        """
+        fx, fy, fz = plant.specific_force().tolist()
+        p, q, r = plant.rates.tolist()
+        dp, dq, dr = plant.angular_acceleration.tolist()
+        rx, ry, rz = self._position
+        # Omega_dot x r and Omega x (Omega x r), eq. 2.6.2
+        cx, cy, cz = q * rz - r * ry, r * rx - p * rz, p * ry - q * rx
+        ideal = (fx + (dq * rz - dr * ry) + (q * cz - r * cy),
+                 fy + (dr * rx - dp * rz) + (r * cx - p * cz),
+                 fz + (dp * ry - dq * rx) + (p * cy - q * cx))
+        return _finish3(ideal, self.sigma, self._rng, -self.range, self.range, self.resolution)
 
 
 class Gyroscope:
@@ -128,8 +165,11 @@ class Gyroscope:
         return quantise(np.clip(w, -self.range, self.range), self.resolution)
 
     def measure(self, plant: Any) -> np.ndarray:
-        """Reading from a plant's current body rates."""
-        return self.sample(plant.rates)
+        """Reading from a plant's current body rates (:meth:`sample` for one sample)."""
+        bx, by, bz = self.bias.tolist()
+        p, q, r = plant.rates.tolist()
+        return _finish3((p + bx, q + by, r + bz), self.sigma, self._rng, -self.range,
+                        self.range, self.resolution)
 
 
 class Magnetometer:
@@ -158,8 +198,9 @@ class Magnetometer:
         return quantise(np.clip(m, -self.range, self.range), self.resolution)
 
     def measure(self, plant: Any) -> np.ndarray:
-        """Reading from a plant's current attitude (``rotation`` body->NED)."""
-        return self.sample(plant.rotation)
+        """Reading from a plant's current attitude (:meth:`sample` for one sample)."""
+        ideal = ned_to_body(plant.quaternion, self.field_ned)
+        return _finish3(ideal, self.sigma, self._rng, -self.range, self.range, self.resolution)
 
 
 class Barometer:
@@ -197,8 +238,11 @@ class Barometer:
         return altitude_from_pressure(pressure_pa, self.sea_level_pressure) - self.home_altitude
 
     def measure(self, plant: Any) -> float:
-        """Reading from a plant's current NED position."""
-        return self.sample(plant.position[2])
+        """Reading from a plant's current NED position (:meth:`sample` for one sample)."""
+        p = pressure_at_altitude(self.home_altitude - float(plant.position[2]),
+                                 self.sea_level_pressure)
+        p = p + self.sigma * float(self._rng.standard_normal())
+        return _finish(p, self.range_min, self.range_max, self.resolution)
 
 
 @dataclass(frozen=True)
