@@ -80,14 +80,25 @@ class MavlinkLink:
         self.mav.robust_parsing = True
         self.peer_system_id = peer_system_id
         self.counters = LinkCounters()
+        # the two messages of every sensor period: built once, refilled and packed each time
+        self._sensor = mavlink2.MAVLink_hil_sensor_message(0, *([0.0] * 13), 0, 0)
+        self._state = mavlink2.MAVLink_hil_state_quaternion_message(
+            0, [1.0, 0.0, 0.0, 0.0], *([0.0] * 3), *([0] * 3), *([0] * 4), 0, *([0] * 3))
 
     # -- receiving ----------------------------------------------------------------------------
     def feed(self, data: bytes) -> list[mavlink2.MAVLink_message]:
         """Parse received bytes; return the accepted messages in order (others are counted)."""
         out = []
-        msgs = self.mav.parse_buffer(data)
-        if not msgs:
+        mav = self.mav
+        m = mav.parse_char(data)       # parse_buffer, without its last call on an empty buffer
+        if m is None:
             return out
+        msgs = [m]
+        while mav.buf_len():
+            m = mav.parse_char(b"")
+            if m is None:
+                break
+            msgs.append(m)
         c = self.counters
         for m in msgs:
             if type(m) is mavlink2.MAVLink_unknown:   # well framed, id not in the dialect
@@ -108,28 +119,39 @@ class MavlinkLink:
         return out
 
     # -- sending ------------------------------------------------------------------------------
+    def _pack(self, m) -> bytes:
+        """The frame of ``m`` with the next sequence number (as pymavlink's ``send`` counts)."""
+        mav = self.mav
+        buf = m.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        return buf
+
     def heartbeat(self) -> bytes:
         """Our HEARTBEAT (type generic, autopilot invalid: a simulator, not an autopilot)."""
-        return self.mav.heartbeat_encode(
+        return self._pack(self.mav.heartbeat_encode(
             mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-            mavlink2.MAV_STATE_ACTIVE).pack(self.mav)
+            mavlink2.MAV_STATE_ACTIVE))
 
     def command_ack(self, command: int, result: int) -> bytes:
         """COMMAND_ACK for a COMMAND_LONG (result: MAV_RESULT)."""
         target = self.peer_system_id or 0
-        return self.mav.command_ack_encode(command, result, 0, 0, target, 0).pack(self.mav)
+        return self._pack(self.mav.command_ack_encode(command, result, 0, 0, target, 0))
 
     def hil_sensor(self, time_usec: int, accel, gyro, mag, abs_pressure_hpa: float,
                    pressure_alt_m: float, temperature_c: float, fields_updated: int,
                    sensor_id: int = 0) -> bytes:
         """HIL_SENSOR (107): SI units, body FRD, pressure in hPa (section 2.1)."""
-        ax, ay, az = _floats3(accel)
-        gx, gy, gz = _floats3(gyro)
-        mx, my, mz = _floats3(mag)
-        return self.mav.hil_sensor_encode(
-            int(time_usec), ax, ay, az, gx, gy, gz, mx, my, mz,
-            float(abs_pressure_hpa), 0.0, float(pressure_alt_m), float(temperature_c),
-            int(fields_updated), int(sensor_id)).pack(self.mav)
+        m = self._sensor
+        m.time_usec = int(time_usec)
+        m.xacc, m.yacc, m.zacc = _floats3(accel)
+        m.xgyro, m.ygyro, m.zgyro = _floats3(gyro)
+        m.xmag, m.ymag, m.zmag = _floats3(mag)
+        m.abs_pressure = float(abs_pressure_hpa)
+        m.pressure_alt = float(pressure_alt_m)
+        m.temperature = float(temperature_c)
+        m.fields_updated = int(fields_updated)
+        m.id = int(sensor_id)
+        return self._pack(m)
 
     def hil_gps(self, time_usec: int, fix_type: int, lat_deg: float, lon_deg: float,
                 alt_m: float, eph_m: float, epv_m: float, vel_ned, satellites: int = 10,
@@ -138,11 +160,11 @@ class MavlinkLink:
         vn, ve, vd = (float(v) for v in vel_ned)
         ground = math.hypot(vn, ve)
         cog = (math.degrees(math.atan2(ve, vn)) % 360.0) * 100.0 if ground > 0.1 else 65535
-        return self.mav.hil_gps_encode(
+        return self._pack(self.mav.hil_gps_encode(
             int(time_usec), int(fix_type), int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
             int(round(alt_m * 1000.0)), _u16(eph_m * 100.0), _u16(epv_m * 100.0),
             _u16(ground * 100.0), _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0),
-            int(cog) if cog != 65535 else 65535, int(satellites), int(gps_id), 0).pack(self.mav)
+            int(cog) if cog != 65535 else 65535, int(satellites), int(gps_id), 0))
 
     def hil_state_quaternion(self, time_usec: int, quaternion, rates, lat_deg: float,
                              lon_deg: float, alt_m: float, vel_ned, accel_body) -> bytes:
@@ -150,13 +172,18 @@ class MavlinkLink:
         vn, ve, vd = _floats3(vel_ned)
         k = 1000.0 / 9.80665
         ax, ay, az = _floats3(accel_body)
-        p, q, r = _floats3(rates)
-        quat = quaternion.tolist() if hasattr(quaternion, "tolist") else list(quaternion)
-        return self.mav.hil_state_quaternion_encode(
-            int(time_usec), quat, p, q, r, int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
-            int(round(alt_m * 1000.0)), _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0),
-            _u16(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 0, _i16(ax * k),
-            _i16(ay * k), _i16(az * k)).pack(self.mav)
+        m = self._state
+        m.time_usec = int(time_usec)
+        m.attitude_quaternion = (quaternion.tolist() if hasattr(quaternion, "tolist")
+                                 else list(quaternion))
+        m.rollspeed, m.pitchspeed, m.yawspeed = _floats3(rates)
+        m.lat, m.lon = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7))
+        m.alt = int(round(alt_m * 1000.0))
+        m.vx, m.vy, m.vz = _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0)
+        m.ind_airspeed = _u16(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
+        m.true_airspeed = 0
+        m.xacc, m.yacc, m.zacc = _i16(ax * k), _i16(ay * k), _i16(az * k)
+        return self._pack(m)
 
 
 def _floats3(v) -> tuple[float, float, float]:

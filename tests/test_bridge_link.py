@@ -40,6 +40,25 @@ def test_hil_sensor_wire_format():
     assert m.id == 0
 
 
+def test_reused_messages_carry_each_calls_values_and_count_the_sequence():
+    link = MavlinkLink()
+    frames = [link.hil_sensor(1000 * k, (0.1 * k, 0.0, -9.8), (0.0, 0.0, k / 100), (0.2, 0.0, 0.3),
+                              1000.0 + k, 100.0, 15.0, ACCEL_FIELDS | GYRO_FIELDS)
+              for k in range(300)]
+    frames.append(link.hil_state_quaternion(5, [0.0, 1.0, 0.0, 0.0], (0.1, 0.2, 0.3), 38.7,
+                                            -9.1, 100.0, (1.0, 2.0, 3.0), (0.0, 0.0, -9.80665)))
+    msgs = _parse(b"".join(frames))
+    assert len(msgs) == 301
+    assert [m.get_seq() for m in msgs] == [k % 256 for k in range(301)]
+    assert [m.time_usec for m in msgs[:300]] == [1000 * k for k in range(300)]
+    assert msgs[299].xacc == pytest.approx(29.9) and msgs[299].zgyro == pytest.approx(2.99)
+    assert msgs[299].abs_pressure == pytest.approx(1299.0)
+    q = msgs[300]
+    assert list(q.attitude_quaternion) == [0.0, 1.0, 0.0, 0.0]
+    assert (q.vx, q.vy, q.vz, q.zacc) == (100, 200, 300, -1000)     # cm/s and mG
+    assert q.ind_airspeed == round(100 * 14 ** 0.5)
+
+
 def test_hil_gps_units():
     link = MavlinkLink()
     (m,) = _parse(link.hil_gps(10, 3, 38.737, -9.139, 100.5, 0.3, 0.4, (1.0, -0.5, 0.2)))
