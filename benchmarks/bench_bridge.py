@@ -14,12 +14,22 @@ Measured in the same run:
    controllers, mixer: what a Python autopilot lets it do), with and without recording.
 The bridge's CPU time per step comes from this process's CPU time (the bridge thread is the
 only busy one); its own cost = CPU per step - plant - sensor models (- recording).
+
+Baselines measured in the same run, to read the figures against the machine:
+3. the TCP floor: a bare round trip of the same byte counts with a peer process that does no
+   work, i.e. what any simulator pays per lockstep step for its socket on this machine;
+4. the lean run again with this process and the peer pinned to one CPU (strict alternation:
+   no cross-CPU wake-up), where the machine allows it.  On a virtual machine a wake-up of an
+   idle CPU is expensive and makes every following microsecond of Python slower.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
+import socket
+import subprocess
 import sys
 import tempfile
 import time
@@ -87,13 +97,77 @@ def message_costs(v, n: int = 3000) -> dict[str, float]:
     return out
 
 
-def through_bridge(v, sim_s: float, lean: bool, record: bool, workdir: Path) -> dict:
+_ECHO_PEER = """
+import socket, sys
+c = socket.create_connection(("127.0.0.1", int(sys.argv[1])))
+c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+reply = b"r" * int(sys.argv[2])
+while c.recv(65536):
+    c.sendall(reply)
+"""
+
+
+def tcp_floor(n: int = 5000, send_bytes: int = 140, reply_bytes: int = 81,
+              cpu: int | None = None) -> dict:
+    """CPU of this process per bare TCP round trip with a do-nothing peer process (the sizes
+    of one sensor period: HIL_SENSOR + HIL_STATE_QUATERNION out, HIL_ACTUATOR_CONTROLS back)."""
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    peer = subprocess.Popen([sys.executable, "-c", _ECHO_PEER, str(srv.getsockname()[1]),
+                             str(reply_bytes)])
+    conn, _ = srv.accept()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    old = _pin(cpu, peer.pid)
+    try:
+        msg = b"s" * send_bytes
+        for _ in range(200):
+            conn.sendall(msg)
+            conn.recv(65536)
+        c0, r0, w0 = time.process_time(), resource.getrusage(resource.RUSAGE_SELF), \
+            time.perf_counter()
+        for _ in range(n):
+            conn.sendall(msg)
+            conn.recv(65536)
+        cpu_s, wall = time.process_time() - c0, time.perf_counter() - w0
+        r1 = resource.getrusage(resource.RUSAGE_SELF)
+    finally:
+        _unpin(old)
+        conn.close()
+        srv.close()
+        peer.wait(timeout=10)
+    return {"cpu_us": cpu_s / n * 1e6, "kernel_us": (r1.ru_stime - r0.ru_stime) / n * 1e6,
+            "round_trips_per_s": n / wall}
+
+
+def _pin(cpu: int | None, peer_pid: int | None):
+    """Pin the calling thread (and the peer process) to ``cpu``; returns the old affinity
+    (None: nothing pinned).  Threads started afterwards inherit it."""
+    if cpu is None:
+        return None
+    old = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {cpu})
+    if peer_pid is not None:
+        os.sched_setaffinity(peer_pid, {cpu})
+    return old
+
+
+def _unpin(old) -> None:
+    if old is not None:
+        os.sched_setaffinity(0, old)
+
+
+def through_bridge(v, sim_s: float, lean: bool, record: bool, workdir: Path,
+                   cpu: int | None = None) -> dict:
     rec = str(workdir / f"bench-{lean}-{record}.mcap") if record else None
     cfg = BridgeConfig(port=0, speed=0.0, free_run_speed=0.0, duration_s=sim_s + 1.0,
                        stall_timeout_s=20.0, record_path=rec)
+    old = _pin(cpu, None)                  # before the bridge thread starts: it inherits it
     bt = BridgeThread(v, cfg)
     extra = {"PX4_STANDIN_LEAN": "1"} if lean else {}
     proc = start_standin(bt.port, workdir / f"wd-{lean}-{record}", **extra)
+    if cpu is not None:
+        os.sched_setaffinity(proc.pid, {cpu})
     # measure from the first reply (lockstep engaged) to the end
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline:
@@ -102,15 +176,16 @@ def through_bridge(v, sim_s: float, lean: bool, record: bool, workdir: Path) -> 
             break
         time.sleep(0.001)
     t_sim0 = bt.bridge.plant.time
-    t0, wall0 = os.times(), time.perf_counter()
+    c0, r0, wall0 = time.process_time(), resource.getrusage(resource.RUSAGE_SELF), \
+        time.perf_counter()
     bt.join(600.0)
-    t1, wall = os.times(), time.perf_counter() - wall0
-    user, system = t1.user - t0.user, t1.system - t0.system
-    cpu = user + system
+    cpu_s, wall = time.process_time() - c0, time.perf_counter() - wall0
+    system = resource.getrusage(resource.RUSAGE_SELF).ru_stime - r0.ru_stime
+    _unpin(old)
     proc.communicate(timeout=30)
     s = bt.sessions[0]
     steps = (s.sim_time_s - t_sim0) / 0.004
-    return {"steps_per_s": steps / wall, "bridge_cpu_us": cpu / steps * 1e6,
+    return {"steps_per_s": steps / wall, "bridge_cpu_us": cpu_s / steps * 1e6,
             "kernel_us": system / steps * 1e6,
             "replies": s.replies, "stalls": s.stalls}
 
@@ -152,9 +227,28 @@ def main() -> int:
                   f"{own:6.1f} us/step, of it {r['kernel_us']:5.1f} us in the kernel (TCP) "
                   f"(stalls {r['stalls']})")
             if lean and not record:
+                lean_own = own
                 ok &= own <= 100.0 and 1e6 / r["bridge_cpu_us"] >= 2500.0
-    print(f"targets (lean, no recording): own cost <= 100 us, bridge + plant >= 2500 steps/s: "
-          f"{'met' if ok else 'NOT met'}")
+        floor = min((tcp_floor() for _ in range(args.repeat)), key=lambda x: x["cpu_us"])
+        print(f"baseline, TCP floor of this machine (bare round trip, do-nothing peer): "
+              f"{floor['cpu_us']:6.1f} us CPU/step, of it {floor['kernel_us']:5.1f} us in the "
+              f"kernel ({floor['round_trips_per_s']:6.0f} round trips/s)")
+        print(f"  -> the lean bridge above the socket floor: {lean_own - floor['cpu_us']:6.1f} "
+              f"us/step (MAVLink, lockstep bookkeeping, controls -> PWM)")
+        if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
+            cpu = min(os.sched_getaffinity(0))
+            rs = [through_bridge(v, args.sim_seconds, True, False, Path(tmp), cpu=cpu)
+                  for _ in range(args.repeat)]
+            r = min(rs, key=lambda x: x["bridge_cpu_us"])
+            f1 = min((tcp_floor(cpu=cpu) for _ in range(args.repeat)),
+                     key=lambda x: x["cpu_us"])
+            print(f"lean peer, recording off, bridge and peer on CPU {cpu}: "
+                  f"{max(x['steps_per_s'] for x in rs):7.0f} lockstep steps/s; bridge process "
+                  f"{r['bridge_cpu_us']:6.1f} us CPU/step; bridge's own cost "
+                  f"{r['bridge_cpu_us'] - both_us:6.1f} us/step (TCP floor on one CPU "
+                  f"{f1['cpu_us']:5.1f} us)")
+    print(f"targets (lean, no recording, default scheduling): own cost <= 100 us, "
+          f"bridge + plant >= 2500 steps/s: {'met' if ok else 'NOT met'}")
     return 0 if ok else 1
 
 

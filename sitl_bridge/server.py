@@ -53,6 +53,7 @@ class SessionSummary:
     steps: int = 0
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
+    cpu_time_s: float = 0.0        # CPU time of the bridge's thread (plant and sensors included)
     replies: int = 0
     stalls: int = 0
     first_reply_time_s: float | None = None
@@ -66,6 +67,11 @@ class SessionSummary:
     @property
     def steps_per_second(self) -> float:
         return self.steps / self.wall_time_s if self.wall_time_s > 0 else 0.0
+
+    @property
+    def cpu_us_per_step(self) -> float:
+        """The bridge thread's CPU time per sensor period (who sets the pace: this vs. wall)."""
+        return self.cpu_time_s / self.steps * 1e6 if self.steps else 0.0
 
 
 def _default_plant(vehicle, dt: float):
@@ -291,6 +297,7 @@ class _Session:
     def run(self) -> SessionSummary:
         s = self.summary
         wall0 = time.monotonic()
+        cpu0 = time.thread_time()
         try:
             if self.record_path is not None:
                 from tiltquad_px4.recording import Recorder
@@ -315,6 +322,7 @@ class _Session:
             raise
         finally:
             s.wall_time_s = time.monotonic() - wall0
+            s.cpu_time_s = time.thread_time() - cpu0
             s.steps = self.step
             s.sim_time_s = self.t_us / 1e6
             s.replies = self.policy.replies

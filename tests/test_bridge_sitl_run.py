@@ -38,6 +38,8 @@ def check_flight(out: Path, maneuver: str) -> dict:
     b = run["bridge"][0]
     assert b["end_reason"] == "PX4 disconnected" and b["stalls"] == 0
     assert b["link"]["bad_data"] == 0 and b["replies"] > 0
+    # one thread's CPU time cannot exceed the wall time it ran for
+    assert 0 < b["cpu_us_per_step"] <= 1e6 * b["wall_time_s"] / b["steps"]
     ulog = ULog(run["ulog"][0])
     arming = ulog.get_dataset("vehicle_status").data["arming_state"]
     assert 2 in arming and arming[-1] == 1

@@ -175,7 +175,8 @@ def cmd_bridge(args) -> int:
                 [_session_dict(s) for s in bridge.sessions], indent=2) + "\n")
     for s in sessions:
         _say(f"session: {s.end_reason}; {s.steps} steps, {s.sim_time_s:.2f} s simulated in "
-             f"{s.wall_time_s:.2f} s ({s.steps_per_second:.0f} steps/s), {s.replies} replies, "
+             f"{s.wall_time_s:.2f} s ({s.steps_per_second:.0f} steps/s; bridge CPU "
+             f"{s.cpu_us_per_step:.0f} us/step), {s.replies} replies, "
              f"ignored {sum(v for k, v in s.link.items() if k not in ('accepted',))} "
              f"link items {s.link}, controls {s.controls}; recording {s.recording}")
     if not sessions:
@@ -188,6 +189,7 @@ def _session_dict(s) -> dict:
 
     d = asdict(s)
     d["steps_per_second"] = s.steps_per_second
+    d["cpu_us_per_step"] = s.cpu_us_per_step
     return d
 
 
