@@ -218,6 +218,9 @@ class _Session:
         self.t_us = 0
         self.summary = SessionSummary(recording=record_path)
         self.rec = None
+        # records of the critical path (PX4's reply, the wait) are written after the next send,
+        # while PX4 computes, instead of between PX4's reply and the next sensor message
+        self._deferred: list[tuple[str, float, dict]] = []
         # a blocking socket whose recv gives up after _RECV_TIMEOUT_S (SO_RCVTIMEO): the
         # lockstep wait is then one system call per PX4 message
         conn.setblocking(True)
@@ -269,9 +272,9 @@ class _Session:
                 self.bridge.progress(f"bad controls ({self.cfg.bad_controls}): "
                                      f"{c.first_problem}")
             if self.rec is not None:
-                self.rec.write("/px4/actuator_controls", m.time_usec / 1e6,
-                               {"controls": list(m.controls), "mode": int(m.mode),
-                                "flags": int(m.flags)})
+                self._deferred.append(("/px4/actuator_controls", m.time_usec / 1e6,
+                                       {"controls": m.controls, "mode": m.mode,
+                                        "flags": m.flags}))
         elif mid == MSG_HEARTBEAT:
             self.heartbeat_seen = True
             self._send(self.link.heartbeat())
@@ -334,6 +337,7 @@ class _Session:
             s.final_position = tuple(float(x) for x in self.plant.position)
             s.final_pwm = tuple(float(x) for x in self.pwm)
             if self.rec is not None:
+                self._write_deferred()
                 self.rec.close()
                 self.bridge.progress(f"recording closed: {self.record_path}")
         return s
@@ -384,6 +388,8 @@ class _Session:
             record = rec is not None and self.step % every == 0
             if record:
                 self._record(sample, nm)
+            if self._deferred:
+                self._write_deferred()
             if not (lockstep and policy.started):   # in lockstep the wait below reads it
                 self._poll(0.0)
             waited = 0.0
@@ -430,9 +436,9 @@ class _Session:
                         break
                     self._poll(left)
             if record:
-                rec.write("/bridge/lockstep", self.t_us / 1e6, {
+                self._deferred.append(("/bridge/lockstep", self.t_us / 1e6, {
                     "step": self.step, "sim_time_us": self.t_us, "wall_wait_s": waited,
-                    "replies": policy.replies})
+                    "replies": policy.replies}))
             now = time.monotonic()
             if now - last_progress >= 5.0:
                 last_progress = now
@@ -442,22 +448,27 @@ class _Session:
                     f"{policy.replies} replies, armed={self.actuators.armed}, "
                     f"z={plant.position[2]:+.2f} m")
 
+    def _write_deferred(self) -> None:
+        write = self.rec.write
+        for topic, t, values in self._deferred:
+            write(topic, t, values)
+        self._deferred.clear()
+
     def _record(self, s, nm: int) -> None:
         rec = self.rec
         plant = self.plant
         t = s.time_us / 1e6
-        roll, pitch, yaw = plant.euler
-        pos = plant.position
-        vel = plant.velocity
-        w = plant.rates
+        roll, pitch, yaw = plant.euler.tolist()
+        x, y, z, vx, vy, vz = plant.state[0:6].tolist()
+        p, q, r = plant.rates.tolist()
         rec.write("/truth/state", t, {
-            "roll": roll, "pitch": pitch, "yaw": yaw, "x": pos[0], "y": pos[1], "z": pos[2],
-            "vx": vel[0], "vy": vel[1], "vz": vel[2], "p": w[0], "q": w[1], "r": w[2]})
-        pwm = self.pwm
-        rec.write("/actuators/pwm", t, {"motor_us": list(pwm[:nm]), "servo_us": list(pwm[nm:])})
-        rec.write("/sensors/imu", t, {"accel": list(s.accel), "gyro": list(s.gyro)})
+            "roll": roll, "pitch": pitch, "yaw": yaw, "x": x, "y": y, "z": z,
+            "vx": vx, "vy": vy, "vz": vz, "p": p, "q": q, "r": r})
+        pwm = self.pwm.tolist()
+        rec.write("/actuators/pwm", t, {"motor_us": pwm[:nm], "servo_us": pwm[nm:]})
+        rec.write("/sensors/imu", t, {"accel": s.accel.tolist(), "gyro": s.gyro.tolist()})
         if s.mag is not None:
-            rec.write("/sensors/mag", t, {"field": list(s.mag)})
+            rec.write("/sensors/mag", t, {"field": s.mag.tolist()})
         if s.pressure_pa is not None:
             rec.write("/sensors/baro", t, {"pressure_pa": s.pressure_pa,
                                            "temperature_c": s.temperature_c})
