@@ -48,14 +48,14 @@ class Schedule:
         return True
 
 
-@dataclass
+@dataclass(slots=True)
 class SensorSample:
     """The readings sent in one sensor period (None where a sensor was not due)."""
 
     time_us: int
-    accel: np.ndarray
-    gyro: np.ndarray
-    mag: np.ndarray | None
+    accel: tuple[float, float, float]
+    gyro: tuple[float, float, float]
+    mag: tuple[float, float, float] | None
     pressure_pa: float | None
     temperature_c: float | None
     gps: object | None          # tiltquad_px4.sensors.GpsFix

@@ -188,10 +188,9 @@ class MavlinkLink:
 
 def _floats3(v) -> tuple[float, float, float]:
     """Three Python floats from a (3,) array or sequence (array indexing is slow per item)."""
-    if hasattr(v, "tolist"):
-        x, y, z = v.tolist()
-    else:
-        x, y, z = v
+    if type(v) is tuple:                  # already numbers (struct.pack takes ints too)
+        return v
+    x, y, z = v.tolist() if hasattr(v, "tolist") else v
     return float(x), float(y), float(z)
 
 

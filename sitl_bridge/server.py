@@ -466,9 +466,9 @@ class _Session:
             "vx": vx, "vy": vy, "vz": vz, "p": p, "q": q, "r": r})
         pwm = self.pwm.tolist()
         rec.write("/actuators/pwm", t, {"motor_us": pwm[:nm], "servo_us": pwm[nm:]})
-        rec.write("/sensors/imu", t, {"accel": s.accel.tolist(), "gyro": s.gyro.tolist()})
+        rec.write("/sensors/imu", t, {"accel": list(s.accel), "gyro": list(s.gyro)})
         if s.mag is not None:
-            rec.write("/sensors/mag", t, {"field": s.mag.tolist()})
+            rec.write("/sensors/mag", t, {"field": list(s.mag)})
         if s.pressure_pa is not None:
             rec.write("/sensors/baro", t, {"pressure_pa": s.pressure_pa,
                                            "temperature_c": s.temperature_c})

@@ -85,12 +85,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _finish3(ideal: tuple[float, float, float], sigma: float, rng: np.random.Generator,
-             lo: float, hi: float, resolution: float) -> np.ndarray:
+             lo: float, hi: float, resolution: float) -> tuple[float, float, float]:
     """One 3-axis reading: ideal + sigma * N(0, 1), saturated, quantised (section 2.7.4)."""
     nx, ny, nz = rng.standard_normal(3).tolist()
-    return np.array((_finish(ideal[0] + sigma * nx, lo, hi, resolution),
-                     _finish(ideal[1] + sigma * ny, lo, hi, resolution),
-                     _finish(ideal[2] + sigma * nz, lo, hi, resolution)))
+    return (_finish(ideal[0] + sigma * nx, lo, hi, resolution),
+            _finish(ideal[1] + sigma * ny, lo, hi, resolution),
+            _finish(ideal[2] + sigma * nz, lo, hi, resolution))
 
 
 class Accelerometer:
@@ -128,11 +128,12 @@ class Accelerometer:
         a = a + self.sigma * self._rng.standard_normal(a.shape)
         return quantise(np.clip(a, -self.range, self.range), self.resolution)
 
-    def measure(self, plant: Any) -> np.ndarray:
-        """Reading from a plant's current truth (``specific_force()``, ``rates``, ...).
+    def measure(self, plant: Any) -> tuple[float, float, float]:
+        """One reading from a plant's current truth (``specific_force()``, ``rates``, ...).
 
-        The same arithmetic as :meth:`sample` for one sample, in plain floats (a simulator
-        link reads one sample per period, where array overhead would dominate).
+        The same arithmetic as :meth:`sample` for one sample, in plain floats, returned as a
+        tuple (a simulator link reads one sample per period, where array overhead would
+        dominate).
         """
         fx, fy, fz = plant.specific_force().tolist()
         p, q, r = plant.rates.tolist()
@@ -164,8 +165,8 @@ class Gyroscope:
         w = w + self.sigma * self._rng.standard_normal(w.shape)
         return quantise(np.clip(w, -self.range, self.range), self.resolution)
 
-    def measure(self, plant: Any) -> np.ndarray:
-        """Reading from a plant's current body rates (:meth:`sample` for one sample)."""
+    def measure(self, plant: Any) -> tuple[float, float, float]:
+        """One reading from a plant's current body rates (:meth:`sample`, as a tuple)."""
         bx, by, bz = self.bias.tolist()
         p, q, r = plant.rates.tolist()
         return _finish3((p + bx, q + by, r + bz), self.sigma, self._rng, -self.range,
@@ -197,8 +198,8 @@ class Magnetometer:
         m = m + self.sigma * self._rng.standard_normal(m.shape)
         return quantise(np.clip(m, -self.range, self.range), self.resolution)
 
-    def measure(self, plant: Any) -> np.ndarray:
-        """Reading from a plant's current attitude (:meth:`sample` for one sample)."""
+    def measure(self, plant: Any) -> tuple[float, float, float]:
+        """One reading from a plant's current attitude (:meth:`sample`, as a tuple)."""
         ideal = ned_to_body(plant.quaternion, self.field_ned)
         return _finish3(ideal, self.sigma, self._rng, -self.range, self.range, self.resolution)
 
