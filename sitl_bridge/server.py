@@ -337,8 +337,10 @@ class _Session:
             s.final_position = tuple(float(x) for x in self.plant.position)
             s.final_pwm = tuple(float(x) for x in self.pwm)
             if self.rec is not None:
-                self._write_deferred()
-                self.rec.close()
+                try:
+                    self._write_deferred()
+                finally:
+                    self.rec.close()
                 self.bridge.progress(f"recording closed: {self.record_path}")
         return s
 

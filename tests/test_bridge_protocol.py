@@ -73,6 +73,38 @@ def test_handshake_rates_and_free_run(aliv3, tmp_path):
     assert "/bridge/lockstep" in rec
 
 
+def test_recording_keeps_every_reply_and_every_lockstep_step(aliv3, tmp_path):
+    """The reply and wait records are written after the next sensor send: none may be lost,
+    neither when PX4 hangs up nor when the run reaches its duration."""
+    for ending in ("disconnect", "duration"):
+        path = tmp_path / f"{ending}.mcap"
+        duration = 1.5 if ending == "duration" else None
+        bt = BridgeThread(aliv3, _cfg(duration_s=duration, record_path=str(path)))
+        px4 = FakePx4(bt.port)
+        m = px4.recv_type("HIL_SENSOR")
+        n = 0
+        while m is not None and (ending == "duration" or m.time_usec < 1_500_000):
+            if not px4.raw(px4.controls(m.time_usec, [0.0] * 16, armed=False)):
+                break
+            n += 1
+            m = px4.recv_type("HIL_SENSOR", 1.0)
+        px4.close()
+        bt.join()
+        s = bt.sessions[0]
+        rec = read_recording(path)
+        assert rec.closed and not rec.problems
+        controls = rec["/px4/actuator_controls"]
+        assert len(controls["t"]) == s.replies and np.all(np.diff(controls["t"]) > 0)
+        lockstep = rec["/bridge/lockstep"]
+        assert lockstep["step"][0] == 1 and np.all(np.diff(lockstep["step"]) == 1)
+        assert lockstep["replies"][-1] == s.replies
+        if ending == "duration":                 # the last step's record too
+            assert s.end_reason == "duration reached" and lockstep["step"][-1] == s.steps
+        else:                                    # the last wait was cut by the hang-up
+            assert s.end_reason == "PX4 disconnected" and s.replies == n
+            assert lockstep["step"][-1] == s.steps - 1
+
+
 def test_lockstep_waits_for_due_reply(aliv3):
     bt = BridgeThread(aliv3, _cfg(duration_s=3.0, free_run_speed=10.0))
     px4 = FakePx4(bt.port)
