@@ -300,3 +300,26 @@ def test_thrust_model_factor_fits_a_linear_motor(tmp_path):
     path.write_text(text)
     # relative thrust ((21 + x)^2 - 21^2) / (22^2 - 21^2) = (42 x + x^2) / 43: factor 1/43
     assert thrust_model_factor(load_vehicle(path)) == round(1 / 43, 3)
+
+
+def test_sitl_airframes_tell_px4_the_simulated_gps_delay(out, tmp_path):
+    """EKF2_GPS_DELAY must be the delay of the GPS model the bridge simulates, with
+    ``param set`` (PX4 v1.16's px4-rc.mavlinksim sets a 10 ms default after the airframe);
+    hardware airframes leave the real receiver's delay to PX4's default."""
+    def gps_delay(path: Path) -> list[str]:
+        return re.findall(r"^param (set|set-default) EKF2_GPS_DELAY (\S+)$", path.read_text(),
+                          re.M)
+
+    sitl = [out / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3",
+            out / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3"]
+    for path in sitl:
+        assert gps_delay(path) == [("set", "200")]            # aliv3.toml: delay = 0.2 s
+    for path in (out / "airframes").rglob("*"):
+        if path.is_file() and path not in sitl:
+            assert gps_delay(path) == []
+    toml = (REPO / "tiltquad_px4" / "vehicles" / "aliv3.toml").read_text()
+    slow = tmp_path / "slow_gps.toml"
+    slow.write_text(re.sub(r"(?m)^delay = 0\.2\b", "delay = 0.35", toml, count=1))
+    generate(str(slow), tmp_path / "gen", px4="modern")
+    (path,) = (tmp_path / "gen" / "airframes" / "init.d-posix" / "airframes").iterdir()
+    assert gps_delay(path) == [("set", "350")]

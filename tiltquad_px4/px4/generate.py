@@ -387,12 +387,14 @@ def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: s
                  "    battery warning a warning only, so a simulated battery cannot end a "
                  "test flight",
                  "    with a return-to-launch right after take-off."]
+        head += _gps_delay_head(v)
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     if sitl:
         lines += ["param set-default MAV_TYPE 2", "param set-default SYS_CTRL_ALLOC 0"]
     lines += [f"param set-default MPC_THR_HOVER {_param_float(hover.value)}"]
     if sitl:
-        lines += ["param set-default SIM_BAT_MIN_PCT 100", "param set-default COM_LOW_BAT_ACT 0"]
+        lines += ["param set-default SIM_BAT_MIN_PCT 100", "param set-default COM_LOW_BAT_ACT 0",
+                  f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}"]
     lines += ["", "# Set mixer", f"set MIXER {mixer}"]
     if layout == "main4+aux4":
         lines += [f"set MIXER_AUX {mixer}",
@@ -600,6 +602,24 @@ def _tuning_lines(v: Vehicle, mc: ModernConfig) -> list[str]:
     ]
 
 
+def sitl_gps_delay_ms(v: Vehicle) -> int:
+    """EKF2_GPS_DELAY for the simulated receiver: the delay of the GPS model, in ms."""
+    return int(round(v.sensors.gps.delay * 1000.0))
+
+
+def _gps_delay_head(v: Vehicle) -> list[str]:
+    ms = sitl_gps_delay_ms(v)
+    return [f"    EKF2_GPS_DELAY {ms}: the simulated receiver reports the truth of {ms} ms "
+            "earlier (the",
+            "    vehicle's GPS delay). Set with param set: PX4 v1.16's px4-rc.mavlinksim "
+            "sets the default",
+            "    to 10 ms after the airframe is read (v1.13 keeps 110 ms). With 10 ms, PX4 "
+            "v1.16.1's position",
+            "    estimate was off by 0.57 m (std) in the flight-test manoeuvre, with the "
+            "true delay by 0.17 m",
+            "    (velocity 0.10 -> 0.03 m/s)."]
+
+
 def _param_lines(params: tuple[Param, ...]) -> list[str]:
     return [f"param set-default {p.name} {p.text()}" for p in params]
 
@@ -639,6 +659,7 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
                  "    by default (bit 1) and which made the hover wander by about +-0.1 m at "
                  "0.2 Hz;",
                  "    height then comes from the barometer, as with PX4 v1.13's defaults."]
+        head += _gps_delay_head(v)
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     lines += _param_lines(mc.params_ca)
     lines += ["", "# Flight parameters (see the header)"]
@@ -646,6 +667,7 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
     if sitl:
         lines += ["", "# SITL only (see the header)"]
         lines += _param_lines(SITL_ONLY_MODERN)
+        lines += [f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}"]
     lines += ["", "# Outputs"]
     if sitl:
         lines += _param_lines(tuple(p for p in mc.params_out if "FUNC" in p.name))
