@@ -16,7 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import config as numba_config
+from numba import get_thread_id, njit, prange
 
 from tiltquad_px4.actuators import (
     M_TAU,
@@ -285,13 +286,14 @@ def _step_n(x: np.ndarray, pwm: np.ndarray, dt: float, nsteps: int, body: np.nda
         _step(x, pwm, dt, body, rotors, motors, servos, acc, ws)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _step_batch(xb: np.ndarray, pwmb: np.ndarray, dt: float, nsteps: int, body: np.ndarray,
                 rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray,
-                accb: np.ndarray) -> None:
-    """Step every vehicle of a batch, one after the other with the same arithmetic."""
-    ws = np.empty((WS_ROWS, xb.shape[1]))
-    for b in range(xb.shape[0]):
+                accb: np.ndarray, wsb: np.ndarray) -> None:
+    """Step every vehicle of a batch with the same arithmetic as one; vehicles are shared
+    out over numba's threads (each thread has its workspace ``wsb[thread]``)."""
+    for b in prange(xb.shape[0]):
+        ws = wsb[get_thread_id()]
         for _ in range(nsteps):
             _step(xb[b], pwmb[b], dt, body, rotors, motors, servos, accb[b], ws)
 
@@ -542,11 +544,13 @@ class BatchPlant:
         self.time = 0.0
         self.state = np.tile(initial_state(self.arrays), (n, 1))
         self.acc = np.zeros((n, 6))
+        # one step workspace per numba thread (as many as numba can ever run)
+        self._ws = np.zeros((numba_config.NUMBA_NUM_THREADS, WS_ROWS, self.arrays.n_state))
 
     def step(self, pwm: np.ndarray, n: int = 1) -> None:
         """Advance every vehicle ``n`` steps; ``pwm`` is (n_vehicles, n_actuators) us."""
         a = self.arrays
         pwm = np.ascontiguousarray(pwm, dtype=np.float64)
         _step_batch(self.state, pwm, self.dt, int(n), a.body, a.rotors, a.motors, a.servos,
-                    self.acc)
+                    self.acc, self._ws)
         self.time += n * self.dt
