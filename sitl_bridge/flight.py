@@ -48,9 +48,11 @@ class FlightState:
     sim_time_s: float = 0.0
     armed: bool = False
     landed_state: int = 0
-    relative_alt_m: float = 0.0
+    relative_alt_m: float = 0.0    # above PX4's home (v1.17 may move home in flight)
     north_m: float = 0.0
     east_m: float = 0.0
+    down_m: float = 0.0            # PX4's local z (NED)
+    down_at_arming_m: float | None = None
     vz_m_s: float = 0.0
     roll: float = 0.0
     pitch: float = 0.0
@@ -59,6 +61,17 @@ class FlightState:
     home: bool = False
     mode: str = ""                 # PX4 flight mode: takeoff, hold, offboard, land, other
     messages: list[str] = field(default_factory=list)
+
+    @property
+    def height_m(self) -> float:
+        """Height above the arming point from PX4's local position: the script's altitude.
+
+        Not the altitude above home: PX4 v1.17 corrects its home altitude after take-off
+        against the GPS altitude, which moves home (and ``relative_alt_m``) in flight, while
+        PX4's altitude control holds the local z.
+        """
+        z0 = self.down_at_arming_m if self.down_at_arming_m is not None else 0.0
+        return z0 - self.down_m
 
 
 @dataclass
@@ -70,6 +83,7 @@ class FlightReport:
     phases: dict[str, float] = field(default_factory=dict)
     hover_altitude_error_max_m: float | None = None
     hover_horizontal_drift_max_m: float | None = None
+    hover_home_shift_max_m: float | None = None   # |altitude above home - local height|
     yaw_tracking: list[dict] = field(default_factory=list)
     landed: bool = False
     messages: list[str] = field(default_factory=list)
@@ -145,7 +159,7 @@ class PymavlinkClient:
             s.roll, s.pitch, s.yaw = m.roll, m.pitch, m.yaw
         elif kind == "LOCAL_POSITION_NED":
             s.sim_time_s = max(s.sim_time_s, m.time_boot_ms / 1000.0)
-            s.north_m, s.east_m = m.x, m.y
+            s.north_m, s.east_m, s.down_m = m.x, m.y, m.z
             s.vz_m_s = m.vz
         elif kind == "GLOBAL_POSITION_INT":
             s.relative_alt_m = m.relative_alt / 1000.0      # above home (PX4: set at arming)
@@ -299,29 +313,36 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
     else:
         raise FlightError(f"arming refused: {'; '.join(s.messages[-3:])}")
     rep.phases["armed"] = s.sim_time_s
+    s.down_at_arming_m = s.down_m
     if not client.takeoff(maneuver.takeoff_alt_m):
         raise FlightError("take-off refused")
     say(f"taking off to {maneuver.takeoff_alt_m:g} m")
     t_cmd = s.sim_time_s
     # done when within 0.15 m of the altitude above home; PX4 may switch to hold below it
     # and climb the rest slowly (hover thrust still being estimated): accept hold after 15 s
-    wait(lambda: abs(s.relative_alt_m - maneuver.takeoff_alt_m) < 0.15
+    wait(lambda: abs(s.height_m - maneuver.takeoff_alt_m) < 0.15
          or (s.mode == "hold" and s.sim_time_s - t_cmd > 15.0), 40.0, "take-off")
     wait(lambda: abs(s.vz_m_s) < 0.2, 10.0, "settling after take-off")
     rep.phases["takeoff_done"] = s.sim_time_s
     # hover in hold
     t0 = s.sim_time_s
     n0, e0 = s.north_m, s.east_m
-    alt_err = drift = 0.0
+    alt_err = drift = home_shift = 0.0
     say(f"hovering {maneuver.hover_s:g} s")
     while s.sim_time_s - t0 < maneuver.hover_s:
         client.pump(0.02)
         if s.sim_time_s - t0 > 1.0:           # PX4 finishes the take-off manoeuvre first
-            alt_err = max(alt_err, abs(s.relative_alt_m - maneuver.takeoff_alt_m))
+            alt_err = max(alt_err, abs(s.height_m - maneuver.takeoff_alt_m))
+            home_shift = max(home_shift, abs(s.relative_alt_m - s.height_m))
             drift = max(drift, math.hypot(s.north_m - n0, s.east_m - e0))
         if time.monotonic() > wall_end:
             raise FlightError("hover: wall-clock limit reached")
     rep.hover_altitude_error_max_m = alt_err
+    rep.hover_home_shift_max_m = home_shift
+    if home_shift > 0.5:
+        say(f"note: PX4 moved its home altitude by up to {home_shift:.2f} m after take-off "
+            "(altitude above home and the local height disagree); the script uses the local "
+            "height")
     rep.hover_horizontal_drift_max_m = drift
     rep.phases["hover_done"] = s.sim_time_s
     if maneuver.steps:
@@ -350,7 +371,7 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
         nonlocal integ, last_t
         dt = max(0.0, min(s.sim_time_s - last_t, 0.1))
         last_t = s.sim_time_s
-        err = alt_ref - s.relative_alt_m
+        err = alt_ref - s.height_m
         integ = max(-2.0, min(2.0, integ + err * dt))
         acc = 2.0 * err - 2.5 * (-s.vz_m_s) + 0.6 * integ         # m/s^2 up
         tilt = max(math.cos(roll) * math.cos(pitch), 0.5)

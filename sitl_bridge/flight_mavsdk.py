@@ -111,6 +111,7 @@ class MavsdkClient:
         async for pv in self.drone.telemetry.position_velocity_ned():
             s = self.state
             s.north_m, s.east_m = pv.position.north_m, pv.position.east_m
+            s.down_m = pv.position.down_m
             s.vz_m_s = pv.velocity.down_m_s
 
     async def _altitude(self):

@@ -88,6 +88,7 @@ class StandInAutopilot:
         self.land_quiet_since: float | None = None
         self.stale = {k: StaleDetector() for k in ("accel", "gyro", "mag", "baro")}
         self.home_lla: tuple[float, float, float] | None = None
+        self.home_z = 0.0              # local z of home: set again at arming, as PX4 does
         self.messages: list[str] = []
         self.outputs = self._idle_outputs()
         self._rates = np.zeros(3)
@@ -161,6 +162,7 @@ class StandInAutopilot:
                 return False
             self.armed = True
             self.armed_time = self.t
+            self._set_home_here()
             self.landed = True
             self.mode = "hold"
             self.pos_sp = self.est.position.copy()
@@ -173,6 +175,14 @@ class StandInAutopilot:
             return False
         self._disarm("by command")
         return True
+
+    def _set_home_here(self) -> None:
+        """PX4 sets home to the current position on arming (altitude = origin - z)."""
+        if self.home_lla is None or self.est.origin is None:
+            return
+        self.home_z = float(self.est.position[2])
+        lat0, lon0, alt0 = self.est.origin
+        self.home_lla = (self.home_lla[0], self.home_lla[1], alt0 - self.home_z)
 
     def _disarm(self, why: str) -> None:
         self.armed = False
@@ -251,7 +261,7 @@ class StandInAutopilot:
         q = est.q
         vz_override = None
         if self.mode == "takeoff":
-            target = -self.takeoff_alt
+            target = self.home_z - self.takeoff_alt           # above home, as PX4
             # climb at MPC_TKO_SPEED, slowing down over the last metre (a smooth arrival)
             speed = self.params.values["MPC_TKO_SPEED"] * min(1.0, 0.3 + (pos[2] - target))
             self.pos_sp[2] = max(target, self.pos_sp[2] - speed * dt)

@@ -127,13 +127,13 @@ class Telemetry:
             pos, vel = est.position, est.velocity
             self._send_all(M.MAVLink_local_position_ned_message(ms, *pos, *vel))
             if est.origin is not None:
-                lat0, lon0, alt0 = ap.home_lla or est.origin
+                lat0, lon0, alt0 = est.origin              # global = origin + local
                 lat = lat0 + math.degrees(pos[0] / 6378137.0)
                 lon = lon0 + math.degrees(pos[1] / (6378137.0 * math.cos(math.radians(lat0))))
                 hdg = int((math.degrees(est.euler[2]) % 360.0) * 100)
                 self._send_all(M.MAVLink_global_position_int_message(
                     ms, int(lat * 1e7), int(lon * 1e7), int((alt0 - pos[2]) * 1000),
-                    int(-pos[2] * 1000), int(vel[0] * 100), int(vel[1] * 100),
+                    int((ap.home_z - pos[2]) * 1000), int(vel[0] * 100), int(vel[1] * 100),
                     int(vel[2] * 100), hdg))
         if self._due("ext", t, 0.2):
             self._send_all(M.MAVLink_extended_sys_state_message(0, ap.landed_state))
