@@ -83,6 +83,12 @@ class BridgeConfig:
         Sensor noise on (PX4 flags perfectly constant sensors as stale: keep it on).
     gps_rate_hz, gps_fix_delay_s : float
         HIL_GPS rate (default: the vehicle's GPS rate) and the time to the first 3D fix.
+    gps_correlation_time_s : float
+        Correlation time of the HIL_GPS position error, a Gauss-Markov process with the
+        vehicle's ``position_noise`` as its standard deviation (default 30 s, as jMAVSim's GPS:
+        a real receiver's error wanders slowly; PX4 v1.17 corrects its home altitude against
+        the GPS altitude after take-off and moved home by 1.7 m with white noise). 0 gives
+        white noise, the simulator's model (its altitude estimator is designed for it).
     home : Home
         Geodetic origin (default: the thesis' lab in Lisbon).
     peer_system_id : int or None
@@ -115,6 +121,7 @@ class BridgeConfig:
     noise: bool = True
     gps_rate_hz: float | None = None
     gps_fix_delay_s: float = 0.5
+    gps_correlation_time_s: float = 30.0
     home: Home = field(default_factory=Home)
     peer_system_id: int | None = None
     wait_for_heartbeat_s: float = 2.0
@@ -158,6 +165,8 @@ class BridgeConfig:
             bad("bad_controls", "must be 'clamp' or 'reject'")
         if self.record_every < 1:
             bad("record_every", "must be >= 1")
+        if not self.gps_correlation_time_s >= 0:
+            bad("gps_correlation_time_s", "must be >= 0 (0: white noise)")
         if self.duration_s is not None and self.duration_s <= 0:
             bad("duration_s", "must be > 0")
 

@@ -79,14 +79,18 @@ class SensorFeed:
         HIL_GPS rate (None: the vehicle's GPS rate).
     gps_fix_delay_s : float
         Simulated time before the receiver reports a 3D fix (before it: no fix).
+    gps_correlation_time_s : float
+        Correlation time of the GPS position error (0: white noise).
     """
 
     def __init__(self, vehicle, home, rng: np.random.Generator, *, noise: bool = True,
-                 gps_rate_hz: float | None = None, gps_fix_delay_s: float = 0.5) -> None:
+                 gps_rate_hz: float | None = None, gps_fix_delay_s: float = 0.5,
+                 gps_correlation_time_s: float = 0.0) -> None:
         self.home = home
         self.suite = SensorSuite.from_vehicle(
             vehicle, rng, home_altitude=home.altitude_m,
-            home_lat_lon=(home.latitude_deg, home.longitude_deg))
+            home_lat_lon=(home.latitude_deg, home.longitude_deg),
+            gps_correlation_time=gps_correlation_time_s)
         if not noise:
             for s in (self.suite.accelerometer, self.suite.gyroscope,
                       self.suite.magnetometer, self.suite.barometer):

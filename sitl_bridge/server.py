@@ -209,7 +209,8 @@ class _Session:
         self.plant = bridge.plant_factory(v, cfg.plant_dt)
         bridge.plant = self.plant
         self.feed = SensorFeed(v, cfg.home, np.random.default_rng(cfg.seed), noise=cfg.noise,
-                               gps_rate_hz=cfg.gps_rate_hz, gps_fix_delay_s=cfg.gps_fix_delay_s)
+                               gps_rate_hz=cfg.gps_rate_hz, gps_fix_delay_s=cfg.gps_fix_delay_s,
+                               gps_correlation_time_s=cfg.gps_correlation_time_s)
         self.actuators = ActuatorCommands(v, bridge.output_map, cfg.bad_controls)
         self.policy = LockstepPolicy(cfg.reply_period_us)
         self.pwm = self.actuators.disarmed_pwm.copy()
@@ -348,7 +349,8 @@ class _Session:
         cfg = self.cfg
         return {"source": "sitl_bridge", "vehicle": self.bridge.vehicle.name,
                 "seed": cfg.seed, "lockstep": cfg.lockstep, "sensor_rate_hz": cfg.sensor_rate_hz,
-                "plant_dt": cfg.plant_dt, "home": ",".join(f"{x:g}" for x in cfg.home.as_tuple()),
+                "plant_dt": cfg.plant_dt, "gps_correlation_time_s": cfg.gps_correlation_time_s,
+                "home": ",".join(f"{x:g}" for x in cfg.home.as_tuple()),
                 "output_era": self.bridge.output_map.era,
                 "channels": ",".join(str(c) for c in self.bridge.output_map.channels)}
 

@@ -21,6 +21,12 @@ def test_sitl_run_user_errors(tmp_path):
     assert r.returncode == 2 and "invalid choice" in r.stderr
 
 
+def test_bridge_rejects_a_negative_gps_correlation_time(capsys):
+    assert main(["sitl", "bridge", "--gps-correlation-time", "-5", "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "gps_correlation_time_s" in err and ">= 0" in err and "Traceback" not in err
+
+
 
 def test_bridge_port_in_use_exits_2(tmp_path, capsys):
     holder = socket.socket()

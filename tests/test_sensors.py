@@ -154,6 +154,34 @@ def test_gps_delay_and_noise():
     np.testing.assert_allclose(np.std(errs, axis=0), GPS.position_noise, rtol=0.08)
 
 
+def _gps_errors(correlation_time: float, n: int, seed: int = 11) -> np.ndarray:
+    gps = Gps(GPS, np.random.default_rng(seed), correlation_time=correlation_time)
+    errs = [gps.sample(k * 0.1, np.zeros(3), np.zeros(3)) for k in range(n)]
+    return np.array([f.position_ned for f in errs if f is not None])
+
+
+def _autocorrelation(x: np.ndarray, lag: int) -> np.ndarray:
+    x = x - x.mean(axis=0)
+    return (x[:-lag] * x[lag:]).mean(axis=0) / x.var(axis=0)
+
+
+def test_gps_position_error_is_gauss_markov_with_its_correlation_time():
+    """Correlated: stationary sigma = position_noise, autocorrelation exp(-lag / tau) (at one
+    fix and at tau); white (tau 0): no correlation, and the same draws as before."""
+    tau = 5.0
+    e = _gps_errors(tau, 200_000)                              # 20,000 s of 10 Hz fixes
+    np.testing.assert_allclose(e.std(axis=0), GPS.position_noise, rtol=0.06)
+    np.testing.assert_allclose(_autocorrelation(e, 1), np.exp(-0.1 / tau), atol=0.002)
+    np.testing.assert_allclose(_autocorrelation(e, 50), np.exp(-1.0), atol=0.05)
+    w = _gps_errors(0.0, 20_000)
+    np.testing.assert_allclose(_autocorrelation(w, 1), 0.0, atol=0.03)
+    rng = np.random.default_rng(11)                         # white: sigma * N(0, 1) per fix
+    first = np.asarray(GPS.position_noise) * rng.standard_normal(3)
+    np.testing.assert_array_equal(w[0], first)
+    with pytest.raises(ValueError, match="correlation_time"):
+        Gps(GPS, np.random.default_rng(0), correlation_time=-1.0)
+
+
 def test_same_seed_same_readings():
     a1 = Gyroscope(GYRO, np.random.default_rng(42)).sample(np.zeros((10, 3)))
     a2 = Gyroscope(GYRO, np.random.default_rng(42)).sample(np.zeros((10, 3)))

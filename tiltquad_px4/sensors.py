@@ -18,6 +18,7 @@ pointing "up" in its figure; the physics is the same).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -269,7 +270,13 @@ def ned_to_geodetic(position_ned: np.ndarray, home: tuple[float, float, float]
 
 
 class Gps:
-    """GPS receiver with white position/velocity noise and a fixed transport delay.
+    """GPS receiver: position error, white velocity noise and a fixed transport delay.
+
+    The position error is a first-order Gauss-Markov process per axis with the standard
+    deviation ``position_noise`` and the correlation time ``correlation_time`` [s]:
+    e_k = phi e_{k-1} + sigma sqrt(1 - phi^2) w_k with phi = exp(-dt / tau), started from its
+    stationary distribution.  Real receivers wander slowly (tau of tens of seconds) rather than
+    jump at every fix; ``correlation_time = 0`` gives white noise.
 
     ``sample(time, position, velocity)`` stores the truth and returns the fix that reports the
     truth of ``time - delay`` (the newest stored sample not younger than that), or ``None`` while
@@ -277,19 +284,26 @@ class Gps:
     """
 
     def __init__(self, config: Any, rng: np.random.Generator,
-                 home: tuple[float, float, float] = (38.737, -9.139, 0.0)) -> None:
+                 home: tuple[float, float, float] = (38.737, -9.139, 0.0),
+                 correlation_time: float = 0.0) -> None:
+        if correlation_time < 0:
+            raise ValueError(f"correlation_time must be >= 0, got {correlation_time:g}")
         self.rate = float(config.rate)
         self.period = 1.0 / self.rate
         self.delay = float(config.delay)
         self.position_noise = np.asarray(config.position_noise, dtype=float).reshape(3)
         self.velocity_noise = float(config.velocity_noise)
+        self.correlation_time = float(correlation_time)
         self.home = tuple(float(h) for h in home)
+        self._error: np.ndarray | None = None       # the position error of the last fix
+        self._error_time = 0.0
         self._rng = rng
         self._buffer: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
 
     def reset(self) -> None:
-        """Forget the stored truth (after a plant reset)."""
+        """Forget the stored truth and the position error (after a plant reset)."""
         self._buffer.clear()
+        self._error = None
 
     def sample(self, time: float, position_ned: np.ndarray, velocity_ned: np.ndarray
                ) -> GpsFix | None:
@@ -304,10 +318,22 @@ class Gps:
             return None
         self._buffer.appendleft(chosen)       # it may still be the newest old-enough sample
         _, pos, vel = chosen
-        pos = pos + self.position_noise * self._rng.standard_normal(3)
+        pos = pos + self._position_error(float(time))
         vel = vel + self.velocity_noise * self._rng.standard_normal(3)
         lat, lon, alt = ned_to_geodetic(pos, self.home)
         return GpsFix(float(time), pos, vel, lat, lon, alt)
+
+    def _position_error(self, time: float) -> np.ndarray:
+        """The position error of a fix at ``time``: Gauss-Markov, or white for tau = 0."""
+        w = self._rng.standard_normal(3)
+        tau = self.correlation_time
+        if tau <= 0.0 or self._error is None:
+            e = self.position_noise * w                 # white, or the stationary start
+        else:
+            phi = math.exp(-max(time - self._error_time, 0.0) / tau)
+            e = phi * self._error + self.position_noise * math.sqrt(1.0 - phi * phi) * w
+        self._error, self._error_time = e, time
+        return e
 
     def measure(self, plant: Any) -> GpsFix | None:
         """Fix from a plant's current time, position and velocity."""
@@ -326,13 +352,16 @@ class SensorSuite:
 
     @classmethod
     def from_vehicle(cls, vehicle: Any, rng: np.random.Generator, home_altitude: float = 0.0,
-                     home_lat_lon: tuple[float, float] = (38.737, -9.139)) -> SensorSuite:
-        """Build the suite from ``vehicle.sensors`` and a seeded generator."""
+                     home_lat_lon: tuple[float, float] = (38.737, -9.139),
+                     gps_correlation_time: float = 0.0) -> SensorSuite:
+        """Build the suite from ``vehicle.sensors`` and a seeded generator (the GPS position
+        error white, or Gauss-Markov with ``gps_correlation_time`` [s])."""
         s = vehicle.sensors
         return cls(
             accelerometer=Accelerometer(s.accelerometer, rng),
             gyroscope=Gyroscope(s.gyroscope, rng),
             magnetometer=Magnetometer(s.magnetometer, rng),
             barometer=Barometer(s.barometer, rng, home_altitude=home_altitude),
-            gps=Gps(s.gps, rng, home=(home_lat_lon[0], home_lat_lon[1], home_altitude)),
+            gps=Gps(s.gps, rng, home=(home_lat_lon[0], home_lat_lon[1], home_altitude),
+                    correlation_time=gps_correlation_time),
         )

@@ -37,6 +37,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=None,
                    help="real-time factor cap (0 = as fast as PX4 goes; default 1 for "
                         "'bridge', 0 for 'run')")
+    p.add_argument("--gps-correlation-time", type=float, default=30.0, metavar="S",
+                   help="correlation time of the simulated GPS position error in s (default "
+                        "30, as jMAVSim; 0 = white noise)")
     p.add_argument("--rate", type=float, default=250.0,
                    help="HIL_SENSOR (IMU) rate in Hz (default 250, what PX4 expects)")
     p.add_argument("--plant-dt", type=float, default=0.001,
@@ -154,6 +157,7 @@ def cmd_bridge(args) -> int:
         stall_action=args.stall_action, on_disconnect=args.on_disconnect,
         duration_s=args.duration, seed=args.seed, noise=not args.no_noise,
         gps_rate_hz=args.gps_rate, home=Home.parse(args.home) if args.home else Home(),
+        gps_correlation_time_s=args.gps_correlation_time,
         bad_controls=args.bad_controls, record_path=record, record_every=args.record_every)
     bridge = Bridge(vehicle, cfg, _output_map(args, vehicle), progress=_say)
     host, port = bridge.listen()
@@ -271,6 +275,7 @@ def _run_here(args, build, airframe, maneuver) -> int:
     bridge_cmd = [sys.executable, "-m", "tiltquad_px4", "sitl", "bridge",
                   "--vehicle", args.vehicle, "--instance", str(args.instance),
                   "--seed", str(args.seed), "--rate", str(args.rate),
+                  "--gps-correlation-time", str(args.gps_correlation_time),
                   "--plant-dt", str(args.plant_dt), "--stall-timeout", str(args.stall_timeout),
                   "--speed", str(0.0 if args.speed is None else args.speed),
                   "--record", str(out / "bridge.mcap"), "--summary", str(summary),
