@@ -201,3 +201,17 @@ def test_all_tilt_vehicle_translates_without_tilting_core():
     plant.step(pwm, n=300)
     assert abs(plant.velocity[0]) > 0.05  # moves along x
     assert max(abs(plant.euler[0]), abs(plant.euler[1])) < 0.05  # core stays nearly level
+
+
+def test_ned_to_body_is_the_transposed_rotation_matrix():
+    from tiltquad_px4.dynamics import ned_to_body, rotation_matrix
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        v = rng.normal(size=3) * 10.0
+        np.testing.assert_allclose(ned_to_body(q, v), rotation_matrix(q).T @ v, rtol=0,
+                                   atol=1e-13)
+        np.testing.assert_allclose(ned_to_body(q, tuple(v)), rotation_matrix(q).T @ v, rtol=0,
+                                   atol=1e-13)

@@ -331,7 +331,7 @@ def rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def ned_to_body(q: np.ndarray, v: np.ndarray) -> tuple[float, float, float]:
-    """R^T v for the body->NED rotation R of quaternion (w, x, y, z), in plain floats.
+    """S^T v (eq. 2.5.9, NED -> body) for the quaternion (w, x, y, z), in plain floats.
 
     The same entries as :func:`rotation_matrix`, for single vectors where building the matrix
     costs more than the product (sensor readings of one sample).
