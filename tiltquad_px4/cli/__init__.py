@@ -13,6 +13,9 @@ import sys
 from tiltquad_px4 import __version__
 from tiltquad_px4.errors import UserError
 
+#: help of the ``--vehicle`` option
+VEHICLE_HELP = "built-in vehicle name (aliv3) or path to a vehicle TOML file (default: aliv3)"
+
 #: command groups, in the order ``--help`` lists them
 GROUPS = [
     "model",
@@ -23,6 +26,11 @@ GROUPS = [
     "demo",
     "log",
 ]
+
+
+def add_vehicle_option(p: argparse.ArgumentParser) -> None:
+    """The ``--vehicle`` option shared by every command that needs a vehicle."""
+    p.add_argument("--vehicle", default="aliv3", metavar="NAME|FILE", help=VEHICLE_HELP)
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.cli.model import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option
 from tiltquad_px4.control import WEIGHT_SETS, design_lqr, loop_margins
 from tiltquad_px4.linear import linearize
 from tiltquad_px4.vehicle import load_vehicle

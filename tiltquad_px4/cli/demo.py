@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from tiltquad_px4.cli.model import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option
 from tiltquad_px4.errors import UserError
 
 

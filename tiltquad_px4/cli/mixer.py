@@ -8,6 +8,7 @@ import math
 import sys
 from typing import Any
 
+from tiltquad_px4.cli import add_vehicle_option
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.px4.generate import LAYOUTS, PX4_TARGETS, generate
 from tiltquad_px4.px4.mixer_compare import compare, format_comparison
@@ -71,8 +72,7 @@ def register(sub: Any) -> None:
 
     p = msub.add_parser("generate", help="PX4 mixers, airframes and a .params file from a "
                         "vehicle's hover allocation")
-    p.add_argument("--vehicle", default="aliv3", metavar="aliv3|FILE",
-                   help="built-in vehicle name or vehicle TOML file (default: aliv3)")
+    add_vehicle_option(p)
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output folder; files go to DIR/mixers/ and DIR/airframes/")
     p.add_argument("--px4", choices=PX4_TARGETS, default="both",

@@ -9,15 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from tiltquad_px4.cli import add_vehicle_option
 from tiltquad_px4.linear import BV_ROWS, EFFECTIVENESS_ROWS, LinearModel, hover_trim, linearize
 from tiltquad_px4.vehicle import Vehicle, load_vehicle, vehicle_to_toml
-
-VEHICLE_HELP = "built-in vehicle name (aliv3) or path to a vehicle TOML file (default: aliv3)"
-
-
-def add_vehicle_option(p: argparse.ArgumentParser) -> None:
-    """The ``--vehicle`` option shared by every command that needs a vehicle."""
-    p.add_argument("--vehicle", default="aliv3", metavar="NAME|FILE", help=VEHICLE_HELP)
 
 
 def register(sub: Any) -> None:

@@ -7,7 +7,7 @@ import json
 import sys
 from typing import Any
 
-from tiltquad_px4.cli.model import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option
 from tiltquad_px4.control import WEIGHT_SETS
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.scenarios import BUILTIN, load_scenario

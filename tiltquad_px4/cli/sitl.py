@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tiltquad_px4.cli import add_vehicle_option
 from tiltquad_px4.errors import UserError
 
 
@@ -26,8 +27,7 @@ def _say(msg: str) -> None:
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", default="aliv3", metavar="NAME|FILE",
-                   help="built-in vehicle name (aliv3) or a vehicle TOML file (default: aliv3)")
+    add_vehicle_option(p)
     p.add_argument("--instance", type=int, default=0,
                    help="PX4 instance: TCP port 4560+N, MAV_SYS_ID N+1 (default 0)")
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
