@@ -185,33 +185,24 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scaler_text(s) -> str:
+    """A scaler as the table shows it: scale(s), offset and limits when not the defaults."""
+    neg, pos, off, lower, upper = s.values
+    t = f"{pos:+.4f}" if s.negative == s.positive else f"{neg:+.4f}/{pos:+.4f}"
+    if s.offset:
+        t += f" off {off:+.4f}"
+    if (s.lower, s.upper) != (-10000, 10000):
+        t += f" [{lower:+.2f},{upper:+.2f}]"
+    return t
+
+
 def _cell(m: SimpleMixer, g: int, i: int) -> str:
-    parts = []
-    for c in m.inputs:
-        if (c.group, c.index) != (g, i):
-            continue
-        s = c.scaler
-        neg, pos, off, lower, upper = s.values
-        t = f"{pos:+.4f}" if s.negative == s.positive else f"{neg:+.4f}/{pos:+.4f}"
-        if s.offset:
-            t += f" off {off:+.4f}"
-        if (s.lower, s.upper) != (-10000, 10000):
-            t += f" [{lower:+.2f},{upper:+.2f}]"
-        parts.append(t)
+    parts = [_scaler_text(c.scaler) for c in m.inputs if (c.group, c.index) == (g, i)]
     return " + ".join(parts) if parts else "."
 
 
 def _o_cell(m: SimpleMixer) -> str:
-    o = m.output
-    if o.line is None:
-        return "default"
-    neg, pos, off, lower, upper = o.values
-    t = f"{pos:+.4f}" if o.negative == o.positive else f"{neg:+.4f}/{pos:+.4f}"
-    if o.offset:
-        t += f" off {off:+.4f}"
-    if (o.lower, o.upper) != (-10000, 10000):
-        t += f" [{lower:+.2f},{upper:+.2f}]"
-    return t
+    return "default" if m.output.line is None else _scaler_text(m.output)
 
 
 def cmd_show(args: argparse.Namespace) -> int:
