@@ -251,6 +251,20 @@ class _Reader:
             self.fail(self.key(name), f"must be a string, got {_tname(v)}")
         return v
 
+    def choice(self, name: str, options) -> str:
+        """A string that must be one of ``options``."""
+        v = self.string(name)
+        if v not in options:
+            self.fail(self.key(name), f"must be one of {', '.join(options)}, got {v!r}")
+        return v
+
+    def reference(self, name: str, known, table: str) -> str:
+        """A string naming an entry of the ``[table]`` section (``known``: its names)."""
+        v = self.string(name)
+        if v not in known:
+            self.fail(self.key(name), f"no {name} named {v!r} in [{table}]")
+        return v
+
     def number(self, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
         v = self.raw(name)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -370,27 +384,17 @@ def _read_rotor(
     name = r.string("name")
     position = r.vector("position")
     thrust_axis = r.vector("thrust_axis", unit=True)
-    spin = r.string("spin")
-    if spin not in SPINS:
-        r.fail(r.key("spin"), f"must be one of {', '.join(SPINS)}, got {spin!r}")
-    prop = r.string("propeller")
-    if prop not in propellers:
-        r.fail(r.key("propeller"), f"no propeller named {prop!r} in [propellers]")
-    motor = r.string("motor")
-    if motor not in motors:
-        r.fail(r.key("motor"), f"no motor named {motor!r} in [motors]")
-    model = r.string("tilt_model")
-    if model not in TILT_MODELS:
-        r.fail(r.key("tilt_model"), f"must be one of {', '.join(TILT_MODELS)}, got {model!r}")
+    spin = r.choice("spin", SPINS)
+    prop = r.reference("propeller", propellers, "propellers")
+    motor = r.reference("motor", motors, "motors")
+    model = r.choice("tilt_model", TILT_MODELS)
     raw_tilts = r.raw("tilts")
     if not isinstance(raw_tilts, list):
         r.fail(r.key("tilts"), f"must be a list of tables, got {_tname(raw_tilts)}")
     tilts = []
     for i, t in enumerate(raw_tilts):
         tr = _Reader(r.source, f"{r.key('tilts')}[{i}]", t)
-        servo = tr.string("servo")
-        if servo not in servos:
-            tr.fail(tr.key("servo"), f"no servo named {servo!r} in [servos]")
+        servo = tr.reference("servo", servos, "servos")
         tilts.append(Tilt(servo=servo, axis=tr.vector("axis", unit=True)))
         tr.done()
     r.done()
