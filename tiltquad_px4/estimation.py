@@ -231,7 +231,23 @@ class ThesisAltitudeKf:
         return self.x.copy()
 
 
-class AcceleratedAltitudeKf:
+class VerticalEstimate:
+    """Height and climb rate of an altitude filter whose state starts with [h, h_dot] (up)."""
+
+    x: np.ndarray
+
+    @property
+    def height(self) -> float:
+        """Height above the NED origin [m, up]."""
+        return float(self.x[0])
+
+    @property
+    def climb_rate(self) -> float:
+        """Vertical velocity [m/s, up]."""
+        return float(self.x[1])
+
+
+class AcceleratedAltitudeKf(VerticalEstimate):
     """Improved altitude estimator: KF with the vertical specific force as input.
 
     x = [h, h_dot, b] (height up, vertical velocity up, accelerometer bias along NED down);
@@ -267,12 +283,3 @@ class AcceleratedAltitudeKf:
         self.x = self.x + K * (height - self.x[0])
         self.P = self.P - np.outer(K, self.P[0, :])
 
-    @property
-    def height(self) -> float:
-        """Height above the NED origin [m, up]."""
-        return float(self.x[0])
-
-    @property
-    def climb_rate(self) -> float:
-        """Vertical velocity [m/s, up]."""
-        return float(self.x[1])

@@ -28,6 +28,7 @@ from tiltquad_px4.actuators import (
     servo_hold,
 )
 from tiltquad_px4.dynamics import R_KT, PlantArrays, _thrust_direction
+from tiltquad_px4.estimation import VerticalEstimate
 
 N_STATE = 4
 
@@ -181,7 +182,7 @@ def _period(x: np.ndarray, P: np.ndarray, f_m: float, dt: float, y_acc: float,
         _scalar_update(x, P, H, y_baro - x[0], r_baro)
 
 
-class ModelAidedAltitudeKf:
+class ModelAidedAltitudeKf(VerticalEstimate):
     """Thrust-model-aided altitude KF with accelerometer, barometer and (delayed) GPS.
 
     x = [h, h_dot, s, b]: height up [m], climb rate up [m/s], thrust-model scale error [-],
@@ -255,16 +256,6 @@ class ModelAidedAltitudeKf:
             self._hist[j] = (t, x.copy(), P.copy(), f_m, dt, y_acc, y_baro)
         self.x, self.P = x, P
         return True
-
-    @property
-    def height(self) -> float:
-        """Height above the NED origin [m, up]."""
-        return float(self.x[0])
-
-    @property
-    def climb_rate(self) -> float:
-        """Vertical velocity [m/s, up]."""
-        return float(self.x[1])
 
     @property
     def thrust_scale_error(self) -> float:
