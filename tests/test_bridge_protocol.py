@@ -36,11 +36,11 @@ def _sensors_until(px4: FakePx4, t_us: int) -> list:
 
 def _answer_until_closed(px4: FakePx4, t_us: int, controls: list) -> None:
     """Answer every HIL_SENSOR with the same armed controls until the bridge stops."""
-    while px4.raw(px4.controls(t_us, controls, armed=True)):
-        m = px4.recv_type("HIL_SENSOR", 2.0)
-        if m is None:
+    if not px4.raw(px4.controls(t_us, controls, armed=True)):
+        return
+    for m in px4.sensor_messages(2.0):
+        if not px4.raw(px4.controls(m.time_usec, controls, armed=True)):
             return
-        t_us = m.time_usec
 
 
 def test_handshake_rates_and_free_run(aliv3, tmp_path):
@@ -81,13 +81,13 @@ def test_recording_keeps_every_reply_and_every_lockstep_step(aliv3, tmp_path):
         duration = 1.5 if ending == "duration" else None
         bt = BridgeThread(aliv3, _cfg(duration_s=duration, record_path=str(path)))
         px4 = FakePx4(bt.port)
-        m = px4.recv_type("HIL_SENSOR")
         n = 0
-        while m is not None and (ending == "duration" or m.time_usec < 1_500_000):
+        for m in px4.sensor_messages(2.0):
+            if ending == "disconnect" and m.time_usec >= 1_500_000:
+                break
             if not px4.raw(px4.controls(m.time_usec, [0.0] * 16, armed=False)):
                 break
             n += 1
-            m = px4.recv_type("HIL_SENSOR", 1.0)
         px4.close()
         bt.join()
         s = bt.sessions[0]
@@ -114,7 +114,7 @@ def test_lockstep_waits_for_due_reply(aliv3):
     px4.raw(px4.controls(t, [0.0] * 16, armed=False))
     # from now on the bridge must wait for a reply to each 4 ms message: drain what was sent
     # before our reply arrived, then it must stop
-    sent = [x.time_usec for x in iter(lambda: px4.recv_type("HIL_SENSOR", 0.3), None)]
+    sent = [x.time_usec for x in px4.sensor_messages(0.3)]
     assert sent, "no message after the first reply"
     last = sent[-1]
     assert px4.recv_type("HIL_SENSOR", 0.5) is None             # waiting: lockstep
@@ -134,10 +134,7 @@ def test_sensor_step_below_reply_period_does_not_deadlock(aliv3):
     px4 = FakePx4(bt.port)
     last_reply = None
     n = 0
-    while True:
-        m = px4.recv_type("HIL_SENSOR", 3.0)
-        if m is None:
-            break
+    for m in px4.sensor_messages(3.0):
         n += 1
         t = m.time_usec
         if t >= 1_000_000 and (last_reply is None or t - last_reply >= 4000):
@@ -262,10 +259,7 @@ def test_free_running_real_time_mode(aliv3):
     t0 = _time.monotonic()
     full = [1.0] * 4 + [0.0] * 12
     n = 0
-    while True:
-        m = px4.recv_type("HIL_SENSOR", 2.0)
-        if m is None:
-            break
+    for m in px4.sensor_messages(2.0):
         n += 1
         if n % 10 == 0 and not px4.raw(px4.controls(m.time_usec, full, armed=True)):
             break

@@ -97,6 +97,11 @@ class FakePx4:
                 return m
         return None
 
+    def sensor_messages(self, timeout_s: float = 2.0):
+        """Each HIL_SENSOR as it comes, until none arrives within ``timeout_s``."""
+        while (m := self.recv_type("HIL_SENSOR", timeout_s)) is not None:
+            yield m
+
     def controls(self, time_usec: int, controls, armed: bool = True, system_id=None):
         mav = self.mav if system_id is None else mavlink2.MAVLink(None, srcSystem=system_id)
         return mav.hil_actuator_controls_encode(int(time_usec), [float(c) for c in controls],
