@@ -142,7 +142,7 @@ class SensorFeed:
         zero = (0.0, 0.0, 0.0)
         if s.pressure_pa is not None:
             p_hpa = s.pressure_pa / 100.0
-            p_alt = altitude_from_pressure(float(s.pressure_pa), self.sea_level_pressure)
+            p_alt = altitude_from_pressure(s.pressure_pa, self.sea_level_pressure)
         else:
             p_hpa = p_alt = 0.0
         out = link.hil_sensor(s.time_us, s.accel, s.gyro, s.mag if s.mag is not None else zero,

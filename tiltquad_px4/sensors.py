@@ -224,9 +224,9 @@ class Barometer:
         self._rng = rng
 
     def ideal(self, z_ned: np.ndarray | float) -> np.ndarray | float:
-        """Noise-free pressure [Pa] at NED down position ``z_ned`` [m]."""
-        return pressure_at_altitude(self.home_altitude - np.asarray(z_ned, dtype=float),
-                                    self.sea_level_pressure)
+        """Noise-free pressure [Pa] at NED down position ``z_ned`` [m] (a float for a float)."""
+        z = z_ned if isinstance(z_ned, float) else np.asarray(z_ned, dtype=float)
+        return pressure_at_altitude(self.home_altitude - z, self.sea_level_pressure)
 
     def sample(self, z_ned: np.ndarray | float) -> np.ndarray | float:
         """One reading (float) or a batch (n,) of readings [Pa]."""
@@ -241,9 +241,7 @@ class Barometer:
 
     def measure(self, plant: Any) -> float:
         """Reading from a plant's current NED position (:meth:`sample` for one sample)."""
-        p = pressure_at_altitude(self.home_altitude - float(plant.position[2]),
-                                 self.sea_level_pressure)
-        p = p + self.sigma * float(self._rng.standard_normal())
+        p = self.ideal(float(plant.position[2])) + self.sigma * float(self._rng.standard_normal())
         return _finish(p, self.range_min, self.range_max, self.resolution)
 
 

@@ -181,8 +181,7 @@ class StandInAutopilot:
         if self.home_lla is None or self.est.origin is None:
             return
         self.home_z = float(self.est.position[2])
-        lat0, lon0, alt0 = self.est.origin
-        self.home_lla = (self.home_lla[0], self.home_lla[1], alt0 - self.home_z)
+        self.home_lla = (self.home_lla[0], self.home_lla[1], self.est.origin[2] - self.home_z)
 
     def _disarm(self, why: str) -> None:
         self.armed = False
