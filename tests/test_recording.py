@@ -91,6 +91,20 @@ def test_nan_is_written_as_null_and_read_back_as_nan(tmp_path):
     assert np.isnan(data["/sensors/mag"]["field"][0, 1])
 
 
+def test_infinities_are_refused_and_nan_next_to_them_is_still_null(tmp_path):
+    """JSON has no infinity: an infinite value is an error, never a silent wrong number
+    (inf - inf is NaN: a message holding both infinities must not pass as 'has a NaN')."""
+    inf = float("inf")
+    with Recorder(tmp_path / "inf.mcap") as rec:
+        with pytest.raises(ValueError, match="JSON"):
+            rec.write("/reference", 0.0, {"roll": inf, "pitch": -inf})
+        with pytest.raises(ValueError, match="JSON"):
+            rec.write("/sensors/mag", 0.0, {"field": [inf, -inf, 0.0]})
+        rec.write("/reference", 0.1, {"roll": float("nan"), "pitch": 1e308, "yaw": 1e308})
+    data = read_recording(tmp_path / "inf.mcap")
+    assert np.isnan(data["/reference"]["roll"][0]) and data["/reference"]["yaw"][0] == 1e308
+
+
 def test_unknown_topic_or_field_is_a_programming_error(tmp_path):
     with Recorder(tmp_path / "x.mcap") as rec:
         with pytest.raises(ValueError, match="unknown recording topic"):

@@ -145,11 +145,12 @@ def _integer(v: Any) -> int | None:
 
 
 def _array(v: Any) -> list[float | None]:
-    if isinstance(v, list):
-        out = [float(x) for x in v]
+    if type(v) is list or type(v) is tuple:
+        out = list(map(float, v))
     else:
         out = np.asarray(v, dtype=float).ravel().tolist()
-    if any(x != x for x in out):
+    total = sum(out)
+    if total != total:                 # a NaN somewhere (or inf - inf: both handled below)
         return [None if x != x else x for x in out]
     return out
 
@@ -197,6 +198,11 @@ class Recorder:
             self.channels[c.topic] = c
         self._fields = {
             t: {n: _ENCODE[f.kind] for n, f in c.fields.items()} for t, c in self.channels.items()
+        }
+        # channels whose fields are all numbers take a shorter path in write()
+        self._numbers_only = {
+            t: all(f.kind == "number" for f in c.fields.values())
+            for t, c in self.channels.items()
         }
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
@@ -260,18 +266,19 @@ class Recorder:
         if encoders is None:
             self._channel_id(topic)  # raises the unknown-topic error
             raise AssertionError("unreachable")
-        msg: dict[str, Any] = {}
-        for name, value in values.items():
-            enc = encoders.get(name)
-            if enc is _number:                      # the common case, inlined
-                x = float(value)
-                msg[name] = x if x == x else None
-            elif enc is None:
-                raise ValueError(
-                    f"unknown field {name!r} for topic {topic}; known: {', '.join(encoders)}"
-                )
-            else:
-                msg[name] = enc(value)
+        if not values.keys() <= encoders.keys():
+            name = next(n for n in values if n not in encoders)
+            raise ValueError(
+                f"unknown field {name!r} for topic {topic}; known: {', '.join(encoders)}"
+            )
+        if self._numbers_only[topic]:
+            numbers = list(map(float, values.values()))
+            total = sum(numbers)
+            if total != total:                      # a NaN (or inf - inf) among them
+                numbers = [None if x != x else x for x in numbers]
+            msg: dict[str, Any] = dict(zip(values, numbers))
+        else:
+            msg = {name: encoders[name](value) for name, value in values.items()}
         cid = self._channel_id(topic)
         ns = round(t_s * 1e9)
         if ns < 0:
