@@ -51,6 +51,11 @@ class Px4Build:
                             f"folder (make px4_sitl)?")
         return cls(binary, etc)
 
+    @property
+    def legacy(self) -> bool:
+        """PX4 <= v1.13: the build carries mixer files (``etc/mixers/``); v1.14+ has none."""
+        return (self.etc / "mixers").is_dir()
+
 
 @dataclass(frozen=True)
 class Airframe:

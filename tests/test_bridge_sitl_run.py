@@ -47,12 +47,18 @@ def check_flight(out: Path, maneuver: str) -> dict:
 
 
 def test_sitl_run_modern_airframe_yaw_manoeuvre(tmp_path):
+    """No --airframe: the run generates the vehicle's SITL airframe for the build's PX4
+    generation (no etc/mixers/: v1.14+), the same bytes as the committed one, and flies it."""
     build = fake_build(tmp_path / "build")
     out = tmp_path / "out"
-    r = sitl_run(tmp_path, "--px4", str(build), "--airframe", str(MODERN), "--maneuver", "yaw",
+    r = sitl_run(tmp_path, "--px4", str(build), "--maneuver", "yaw",
                  "--out", str(out), "--client", "pymavlink")
     assert r.returncode == 0, r.stderr[-3000:]
+    assert "no --airframe: generated the modern SITL airframe of vehicle aliv3" in r.stderr
+    used = out / "airframe" / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3"
+    assert used.read_bytes() == MODERN.read_bytes()
     run = check_flight(out, "yaw")
+    assert run["airframe"] == str(used)
     if "private network namespace" in r.stderr:
         assert run["network_namespace"] is True
     else:
@@ -79,3 +85,26 @@ def test_px4_command_line_shape(tmp_path):
     cmd = px4_command(build, tmp_path / "w", 3)
     assert cmd[1:] == ["-d", "-i", "3", "-w", str(tmp_path / "w"), "-s",
                        "etc/init.d-posix/rcS", str(tmp_path / "w" / "etc")]
+
+
+def test_without_airframe_a_v113_build_gets_the_legacy_airframe_and_its_mixer(tmp_path):
+    """A build with etc/mixers/ is PX4 <= v1.13: the generated airframe is the legacy SITL one
+    (MIXER tilt_quad_main8) and its 8-output main mixer goes with it."""
+    import argparse
+
+    from sitl_bridge.px4run import Px4Build
+    from tiltquad_px4.cli.sitl import _generated_airframe
+
+    root = fake_build(tmp_path / "build")
+    build = Px4Build.locate(root)
+    assert not build.legacy
+    (root / "etc" / "mixers").mkdir()
+    assert build.legacy
+    args = argparse.Namespace(vehicle="aliv3", legacy=False)
+    airframe, mixers = _generated_airframe(args, build, tmp_path / "gen")
+    legacy = REPO / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3"
+    assert airframe.path.read_bytes() == legacy.read_bytes()
+    assert (airframe.autostart, airframe.model, airframe.mixer) == (14100, "aliv3",
+                                                                    "tilt_quad_main8")
+    assert [m.name for m in mixers] == ["tilt_quad_main8.main.mix"]
+    assert mixers[0].read_bytes() == (REPO / "mixers" / "tilt_quad_main8.main.mix").read_bytes()

@@ -527,8 +527,12 @@ class Plant:
 
     def specific_force(self) -> np.ndarray:
         """What an ideal accelerometer at the CG reads: R^T (a - g), body FRD (eq. 2.6.1)."""
+        return np.array(self.specific_force_floats())
+
+    def specific_force_floats(self) -> tuple[float, float, float]:
+        """:meth:`specific_force` as three plain floats (one sample: no array to build)."""
         ax, ay, az = self._acc[0:3].tolist()
-        return np.array(ned_to_body(self.state[6:10], (ax, ay, az - self.vehicle.gravity)))
+        return ned_to_body(self.state[6:10], (ax, ay, az - self.vehicle.gravity))
 
 
 class BatchPlant:

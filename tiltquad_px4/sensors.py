@@ -136,7 +136,7 @@ class Accelerometer:
         tuple (a simulator link reads one sample per period, where array overhead would
         dominate).
         """
-        fx, fy, fz = plant.specific_force().tolist()
+        fx, fy, fz = plant.specific_force_floats()
         p, q, r = plant.rates.tolist()
         dp, dq, dr = plant.angular_acceleration.tolist()
         rx, ry, rz = self._position

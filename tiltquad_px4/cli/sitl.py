@@ -108,7 +108,8 @@ def register(sub: Any) -> None:
                         "or its bin/px4")
     p.add_argument("--airframe", default=None, metavar="FILE",
                    help="generated airframe NNNNN_model to install for PX4 (also gives the "
-                        "output map)")
+                        "output map; default: generate --vehicle's SITL airframe for the "
+                        "build, legacy when it has etc/mixers/, into DIR/airframe/)")
     from sitl_bridge.maneuvers import MANEUVERS
 
     p.add_argument("--mixer", action="append", default=[], metavar="FILE",
@@ -255,15 +256,38 @@ def _original_args() -> list[str]:
     return argv
 
 
+def _generated_airframe(args, build, folder: Path):
+    """No --airframe: generate the SITL airframe (and, for PX4 <= v1.13, its 8-output main
+    mixer) of --vehicle for the build's PX4 generation into ``folder``."""
+    from sitl_bridge import px4run
+    from tiltquad_px4.px4.generate import generate
+
+    legacy = args.legacy or build.legacy
+    files = generate(args.vehicle, folder, px4="legacy" if legacy else "modern", layout="main8")
+    frames = folder / "airframes" / ("legacy" if legacy else "") / "init.d-posix" / "airframes"
+    airframe = px4run.Airframe.read(next(f for f in files if f.parent == frames))
+    mixers = tuple(f for f in files if f.suffix == ".mix")
+    why = ("the build has etc/mixers/: PX4 <= v1.13" if build.legacy else
+           "--legacy" if legacy else "the build has no etc/mixers/: PX4 >= v1.14")
+    _say(f"no --airframe: generated the {'legacy' if legacy else 'modern'} SITL airframe of "
+         f"vehicle {args.vehicle} ({why}): {airframe.path}"
+         + (f" with {', '.join(str(m) for m in mixers)}" if mixers else ""))
+    return airframe, mixers
+
+
 def _run_here(args, build, airframe, maneuver) -> int:
     from sitl_bridge import px4run
     from sitl_bridge.flight import FlightError, fly
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    mixers = tuple(Path(m) for m in args.mixer)
+    if airframe is None:
+        airframe, generated = _generated_airframe(args, build, out / "airframe")
+        mixers = mixers or generated
     work = Path(tempfile.mkdtemp(prefix="tiltquad-sitl-"))
     try:
-        px4run.prepare_workdir(build, airframe, work, tuple(Path(m) for m in args.mixer))
+        px4run.prepare_workdir(build, airframe, work, mixers)
     except BaseException:
         import shutil
 
