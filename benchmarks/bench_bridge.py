@@ -229,6 +229,10 @@ def main() -> int:
             if lean and not record:
                 lean_own = own
                 ok &= own <= 100.0 and 1e6 / r["bridge_cpu_us"] >= 2500.0
+                each = sorted(x["bridge_cpu_us"] - both_us for x in rs)
+                print(f"  own cost of each of the {len(rs)} runs: "
+                      f"{', '.join(f'{x:.1f}' for x in each)} us/step (the best is the code's "
+                      f"cost; the spread is the shared machine)")
         floor = min((tcp_floor() for _ in range(args.repeat)), key=lambda x: x["cpu_us"])
         print(f"baseline, TCP floor of this machine (bare round trip, do-nothing peer): "
               f"{floor['cpu_us']:6.1f} us CPU/step, of it {floor['kernel_us']:5.1f} us in the "
