@@ -59,6 +59,18 @@ def test_sitl_run_modern_airframe_yaw_manoeuvre(tmp_path):
     assert used.read_bytes() == MODERN.read_bytes()
     run = check_flight(out, "yaw")
     assert run["airframe"] == str(used)
+    # the flight report ('log report') of both logs, PX4's ULog and our MCAP
+    assert run["report"] == str(out / "report" / "index.html")
+    logs = json.loads((out / "report" / "metrics.json").read_text())["logs"]
+    assert sorted(Path(e["file"]).suffix for e in logs) == [".mcap", ".ulg"]
+    for e in logs:
+        assert e["error"] is None and (out / "report" / e["report"]).is_file()
+    ulog = next(e["metrics"] for e in logs if e["file"].endswith(".ulg"))
+    assert ulog["segments"]["armed"] and ulog["integrity"]["ok"]
+    lockstep = next(e["metrics"] for e in logs if e["file"].endswith(".mcap"))["lockstep"]
+    bridge = run["bridge"][0]
+    assert abs(lockstep["replies"] - bridge["replies"]) <= 1      # the session's own count
+    assert abs(lockstep["steps"] - bridge["steps"]) <= 1
     if "private network namespace" in r.stderr:
         assert run["network_namespace"] is True
     else:

@@ -149,14 +149,15 @@ def test_estimation_error_and_lockstep_of_a_bridge_style_recording(tmp_path):
             rec.write("/estimate/state", t, {"roll": 0.1 + (0.01 if i % 2 else -0.01),
                                              "pitch": 0.0, "yaw": -3.1})
             rec.write("/bridge/lockstep", t, {"step": i + 1, "sim_time_us": int(t * 1e6),
-                                              "wall_wait_s": 0.001 * (i % 3), "replies": 1})
+                                              "wall_wait_s": 0.001 * (i % 3),
+                                              "replies": max(i - 249, 0)})  # count so far
     m = analyse(load_log(path)).metrics
     est = m["estimation"]
     assert est["roll"]["rmse_deg"] == pytest.approx(math.degrees(0.01), rel=1e-6)
     # 3.1 vs -3.1 rad are 0.083 rad apart across the wrap, not 6.2
     assert est["yaw"]["max_abs_deg"] == pytest.approx(math.degrees(2 * math.pi - 6.2), rel=1e-6)
     ls = m["lockstep"]
-    assert ls["steps"] == 2000 and ls["replies"] == 2000
+    assert ls["steps"] == 2000 and ls["replies"] == 1750     # PX4 silent the first second
     assert ls["wall_wait_max_s"] == pytest.approx(0.002)
     assert ls["sim_time_s"] == pytest.approx(7.996)
 

@@ -97,7 +97,8 @@ _CHANNEL_LIST = [
             "HIL_ACTUATOR_CONTROLS received from PX4 (controls -1..1 or 0..1)",
             {"controls": Field("array", "", 16), "mode": Field("integer", ""),
              "flags": Field("integer", "")}),
-    Channel("/bridge/lockstep", "Lockstep", "Lockstep bookkeeping of the HIL/SITL bridge",
+    Channel("/bridge/lockstep", "Lockstep", "Lockstep bookkeeping of the HIL/SITL bridge per "
+            "sensor step (replies: PX4's replies received so far)",
             {"step": Field("integer", ""), "sim_time_us": Field("integer", "us"),
              "wall_wait_s": Field("number", "s"), "replies": Field("integer", "")}),
 ]

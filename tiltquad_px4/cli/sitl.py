@@ -128,6 +128,9 @@ def register(sub: Any) -> None:
                    help="wall-clock limit of the whole run in s (default 600)")
     p.add_argument("--keep-workdir", action="store_true",
                    help="keep PX4's temporary working folder")
+    p.add_argument("--no-report", action="store_true",
+                   help="do not write the flight report (DIR/report/: 'log report' of PX4's "
+                        "ULog and our MCAP)")
     p.set_defaults(func=cmd_run)
 
 
@@ -256,6 +259,23 @@ def _original_args() -> list[str]:
     return argv
 
 
+def _write_report(files: list[Path], folder: Path) -> Path | None:
+    """``log report`` of the run's logs into ``folder`` (None, with a note, if it fails: the
+    flight's result stands either way)."""
+    from tiltquad_px4.cli.log import cmd_report
+
+    files = [f for f in files if f.exists()]
+    args = argparse.Namespace(files=files, out=folder, jobs=1, no_plots=False,
+                              attitude="estimate", strict=False, tiltquad=None)
+    _say(f"writing the flight report to {folder}")
+    try:
+        cmd_report(args)
+    except UserError as exc:
+        _say(f"report not written: {exc}")
+        return None
+    return folder
+
+
 def _generated_airframe(args, build, folder: Path):
     """No --airframe: generate the SITL airframe (and, for PX4 <= v1.13, its 8-output main
     mixer) of --vehicle for the build's PX4 generation into ``folder``."""
@@ -363,12 +383,16 @@ def _run_here(args, build, airframe, maneuver) -> int:
             import shutil
 
             shutil.rmtree(work, ignore_errors=True)
+    report_dir = None
+    if not args.no_report and ulogs:
+        report_dir = _write_report(ulogs + [out / "bridge.mcap"], out / "report")
     result = {"maneuver": maneuver.name, "px4": str(build.binary),
               "airframe": str(airframe.path) if airframe else None,
               "network_namespace": os.environ.get(px4run.NETNS_ENV) == "1",
               "ulog": [str(p) for p in ulogs], "mcap": str(out / "bridge.mcap"),
               "flight": report.as_dict() if report else None,
               "bridge": bridge_summary,
+              "report": str(report_dir / "index.html") if report_dir else None,
               "wall_time_s": time.monotonic() - t0}
     (out / "run.json").write_text(json.dumps(result, indent=2) + "\n")
     _say(f"ULog: {', '.join(map(str, ulogs)) or 'none found'}; MCAP: {out / 'bridge.mcap'}; "

@@ -468,6 +468,6 @@ def _lockstep(log: FlightLog) -> dict[str, Any]:
         if w.size:
             out.update(wall_wait_mean_s=float(w.mean()), wall_wait_max_s=float(w.max()),
                        wall_wait_total_s=float(w.sum()))
-    if "replies" in s.columns:
-        out["replies"] = float(np.nansum(s.column("replies")))
+    if "replies" in s.columns:                  # PX4's replies so far: the last count
+        out["replies"] = float(np.nanmax(s.column("replies")))
     return out
