@@ -54,6 +54,8 @@ class FlightState:
     down_m: float = 0.0            # PX4's local z (NED)
     down_at_arming_m: float | None = None
     vz_m_s: float = 0.0
+    vn_m_s: float = 0.0            # PX4's local velocity north / east
+    ve_m_s: float = 0.0
     roll: float = 0.0
     pitch: float = 0.0
     yaw: float = 0.0
@@ -84,6 +86,7 @@ class FlightReport:
     hover_altitude_error_max_m: float | None = None
     hover_horizontal_drift_max_m: float | None = None
     hover_home_shift_max_m: float | None = None   # |altitude above home - local height|
+    offboard_excursion_max_m: float | None = None  # from where the offboard steps began
     yaw_tracking: list[dict] = field(default_factory=list)
     landed: bool = False
     messages: list[str] = field(default_factory=list)
@@ -160,7 +163,7 @@ class PymavlinkClient:
         elif kind == "LOCAL_POSITION_NED":
             s.sim_time_s = max(s.sim_time_s, m.time_boot_ms / 1000.0)
             s.north_m, s.east_m, s.down_m = m.x, m.y, m.z
-            s.vz_m_s = m.vz
+            s.vn_m_s, s.ve_m_s, s.vz_m_s = m.vx, m.vy, m.vz
         elif kind == "GLOBAL_POSITION_INT":
             s.relative_alt_m = m.relative_alt / 1000.0      # above home (PX4: set at arming)
         elif kind == "EXTENDED_SYS_STATE":
@@ -359,11 +362,16 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
     return rep
 
 
+#: the script's velocity hold in offboard (hold steps, settling): gain (1/s), tilt limit
+HOLD_KV, HOLD_TILT_MAX = 0.5, math.radians(6.0)
+
+
 def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: FlightReport,
                     say, wall_end: float) -> None:
     s = client.state
     alt_ref = maneuver.takeoff_alt_m
     yaw0 = s.yaw
+    n0, e0 = s.north_m, s.east_m          # where the steps begin (the excursion's origin)
     integ = 0.0
     last_t = s.sim_time_s
 
@@ -380,6 +388,19 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
     def send(roll: float, pitch: float, yaw: float) -> None:
         client.set_attitude(roll, pitch, yaw, thrust_for(roll, pitch))
 
+    def hold_tilt(yaw: float) -> tuple[float, float]:
+        """Roll and pitch that stop the vehicle (PX4 holds no position in attitude offboard):
+        a = -kv v, tilt = a / g, at most HOLD_TILT_MAX.  Velocity only: the script's loop
+        sees PX4's telemetry late when lockstep runs many times faster than real time, and a
+        position term then overshoots."""
+        an = -HOLD_KV * s.vn_m_s
+        ae = -HOLD_KV * s.ve_m_s
+        fwd = an * math.cos(yaw) + ae * math.sin(yaw)          # in the heading's axes
+        right = -an * math.sin(yaw) + ae * math.cos(yaw)
+        lim = HOLD_TILT_MAX
+        return (max(-lim, min(lim, math.atan2(right, 9.81))),
+                max(-lim, min(lim, -math.atan2(fwd, 9.81))))
+
     # without RC, PX4 treats OFFBOARD as "no manual control" (v1.13 then stays in hold):
     # COM_RCL_EXCEPT bit 2 exempts offboard from the RC-loss failsafe
     if not client.set_param_int("COM_RCL_EXCEPT", 4):
@@ -391,14 +412,18 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
         raise FlightError(f"OFFBOARD refused: {'; '.join(s.messages[-3:])}")
     rep.phases["offboard"] = s.sim_time_s
     say("offboard attitude steps")
+    excursion = 0.0
     for i, step in enumerate(maneuver.steps):
         r, p = math.radians(step.roll_deg), math.radians(step.pitch_deg)
         y = _wrap(yaw0 + math.radians(step.yaw_deg))
         t_start = s.sim_time_s
         worst = 0.0
         while s.sim_time_s - t_start < step.duration_s:
+            if step.hold:
+                r, p = hold_tilt(y)
             send(r, p, y)
             client.pump(0.02)
+            excursion = max(excursion, math.hypot(s.north_m - n0, s.east_m - e0))
             if time.monotonic() > wall_end:
                 raise FlightError("offboard: wall-clock limit reached")
         worst = abs(math.degrees(_wrap(s.yaw - y)))
@@ -408,9 +433,12 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
                                  "roll_end_deg": math.degrees(s.roll),
                                  "pitch_end_deg": math.degrees(s.pitch)})
     t_start = s.sim_time_s
+    y = _wrap(yaw0 + math.radians(maneuver.steps[-1].yaw_deg))
     while s.sim_time_s - t_start < maneuver.settle_s:
-        send(0.0, 0.0, _wrap(yaw0 + math.radians(maneuver.steps[-1].yaw_deg)))
+        send(*hold_tilt(y), y)
         client.pump(0.02)
+        excursion = max(excursion, math.hypot(s.north_m - n0, s.east_m - e0))
+    rep.offboard_excursion_max_m = excursion
     if not client.stop_offboard():
         raise FlightError("leaving OFFBOARD refused")
     rep.phases["offboard_done"] = s.sim_time_s

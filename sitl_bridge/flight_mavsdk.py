@@ -112,6 +112,7 @@ class MavsdkClient:
             s = self.state
             s.north_m, s.east_m = pv.position.north_m, pv.position.east_m
             s.down_m = pv.position.down_m
+            s.vn_m_s, s.ve_m_s = pv.velocity.north_m_s, pv.velocity.east_m_s
             s.vz_m_s = pv.velocity.down_m_s
 
     async def _altitude(self):

@@ -8,7 +8,13 @@ setpoint), returns to hold and lands.  Durations are simulated seconds.
 - ``hover``: take-off, 10 s hover, land.
 - ``yaw``: the thesis' flight-test yaw manoeuvre (section 5.3): yaw +90 deg and back, then a
   full 360 deg turn in four quick 90 deg steps.
-- ``attitude-steps``: roll +10 deg and back, pitch +10 deg and back (fig. 4.1 style steps).
+- ``attitude-steps``: roll +10 deg, -10 deg, then back (fig. 4.1 style steps, as doublets),
+  the same in pitch.
+
+In attitude offboard PX4 holds no position: a single 10 deg step held for 3 s leaves the vehicle
+coasting at 5 m/s.  So the attitude steps come as doublets of 1 s steps (the opposite step
+takes most of the speed out again), and between them and during the yaw manoeuvre the script
+stops the vehicle through small roll/pitch setpoints (``hold`` steps: a velocity loop).
 - ``flight-test``: attitude steps, then the yaw manoeuvre.
 """
 
@@ -27,6 +33,9 @@ class AttitudeStep:
     roll_deg: float = 0.0
     pitch_deg: float = 0.0
     yaw_deg: float = 0.0
+    #: roll and pitch from the script's velocity hold (it stops the vehicle, tilting at
+    #: most 6 deg) instead of ``roll_deg`` / ``pitch_deg``
+    hold: bool = False
 
 
 @dataclass(frozen=True)
@@ -46,18 +55,20 @@ class Maneuver:
         return self.hover_s + sum(s.duration_s for s in self.steps) + self.settle_s
 
 
-_YAW = (AttitudeStep(3.0, yaw_deg=90.0), AttitudeStep(3.0, yaw_deg=0.0),
-        AttitudeStep(1.0, yaw_deg=90.0), AttitudeStep(1.0, yaw_deg=180.0),
-        AttitudeStep(1.0, yaw_deg=270.0), AttitudeStep(2.0, yaw_deg=360.0))
-_ATT = (AttitudeStep(3.0, roll_deg=10.0), AttitudeStep(3.0), AttitudeStep(3.0, pitch_deg=10.0),
-        AttitudeStep(3.0))
+_YAW = (AttitudeStep(3.0, yaw_deg=90.0, hold=True), AttitudeStep(3.0, yaw_deg=0.0, hold=True),
+        AttitudeStep(1.0, yaw_deg=90.0, hold=True), AttitudeStep(1.0, yaw_deg=180.0, hold=True),
+        AttitudeStep(1.0, yaw_deg=270.0, hold=True), AttitudeStep(2.0, yaw_deg=360.0, hold=True))
+_ATT = (AttitudeStep(1.0, roll_deg=10.0), AttitudeStep(1.0, roll_deg=-10.0),
+        AttitudeStep(3.0, hold=True),
+        AttitudeStep(1.0, pitch_deg=10.0), AttitudeStep(1.0, pitch_deg=-10.0),
+        AttitudeStep(3.0, hold=True))
 
 MANEUVERS: dict[str, Maneuver] = {
     m.name: m for m in (
         Maneuver("hover", "take-off to 2 m, hover 10 s, land"),
         Maneuver("yaw", "hover, yaw +90 deg and back, a full 360 deg turn, land", _YAW),
-        Maneuver("attitude-steps", "hover, roll +10 deg and back, pitch +10 deg and back, "
-                 "land", _ATT),
+        Maneuver("attitude-steps", "hover, roll +10/-10 deg and back, pitch +10/-10 deg and "
+                 "back, land", _ATT),
         Maneuver("flight-test", "hover, attitude steps, the yaw manoeuvre, land", _ATT + _YAW),
     )
 }

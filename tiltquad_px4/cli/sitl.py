@@ -400,6 +400,9 @@ def _run_here(args, build, airframe, maneuver) -> int:
     if report is not None:
         _say(f"hover: altitude error <= {report.hover_altitude_error_max_m:.3f} m, "
              f"horizontal drift <= {report.hover_horizontal_drift_max_m:.3f} m")
+        if report.offboard_excursion_max_m is not None:
+            _say(f"offboard steps: up to {report.offboard_excursion_max_m:.2f} m from where "
+                 f"they began (PX4 holds no position in attitude offboard)")
     if not ulogs and code == 0:
         _say("PX4 left no ULog")
     return code
