@@ -19,6 +19,11 @@ def test_sitl_run_user_errors(tmp_path):
     assert r.returncode == 2 and "NNNNN_model" in r.stderr
     r = sitl_run(tmp_path, "--px4", str(build), "--maneuver", "loop")
     assert r.returncode == 2 and "invalid choice" in r.stderr
+    # no --airframe: the vehicle's airframe is to be generated, so a bad vehicle is refused
+    # before anything starts (no namespace, no PX4)
+    r = sitl_run(tmp_path, "--px4", str(build), "--vehicle", "nosuch", "--out", "o")
+    assert r.returncode == 2 and r.stderr.splitlines() == [
+        "tiltquad-px4: error: nosuch: no such vehicle file, and not a built-in vehicle (aliv3)"]
 
 
 def test_bridge_rejects_a_negative_gps_correlation_time(capsys):

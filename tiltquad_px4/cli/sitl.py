@@ -227,6 +227,10 @@ def cmd_run(args) -> int:
     build = px4run.Px4Build.locate(args.px4)
     airframe = px4run.Airframe.read(args.airframe) if args.airframe else None
     maneuver = get_maneuver(args.maneuver)
+    if airframe is None:               # its airframe is generated: a bad vehicle fails here
+        from tiltquad_px4.vehicle import load_vehicle
+
+        load_vehicle(args.vehicle)
     if not 0 <= args.instance <= 9:
         raise UserError("--instance: 0..9 for 'sitl run'")
     if os.environ.get(px4run.NETNS_ENV) != "1" and not args.no_netns:
