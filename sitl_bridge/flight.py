@@ -366,6 +366,23 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
 HOLD_KV, HOLD_TILT_MAX = 0.5, math.radians(6.0)
 
 
+def hold_tilt(vn: float, ve: float, yaw: float, g: float = 9.81) -> tuple[float, float]:
+    """Roll and pitch [rad] that stop a vehicle moving at (vn, ve) m/s NED with heading
+    ``yaw``: a = -HOLD_KV v, tilt = atan(a / g) in the heading's axes (roll right accelerates
+    right, pitch up accelerates back), each at most HOLD_TILT_MAX.
+
+    PX4 holds no position in attitude offboard.  Velocity only: the script sees PX4's
+    telemetry late when lockstep runs many times faster than real time, and a position term
+    then overshoots.
+    """
+    an, ae = -HOLD_KV * vn, -HOLD_KV * ve
+    fwd = an * math.cos(yaw) + ae * math.sin(yaw)
+    right = -an * math.sin(yaw) + ae * math.cos(yaw)
+    lim = HOLD_TILT_MAX
+    return (max(-lim, min(lim, math.atan2(right, g))),
+            max(-lim, min(lim, -math.atan2(fwd, g))))
+
+
 def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: FlightReport,
                     say, wall_end: float) -> None:
     s = client.state
@@ -388,18 +405,8 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
     def send(roll: float, pitch: float, yaw: float) -> None:
         client.set_attitude(roll, pitch, yaw, thrust_for(roll, pitch))
 
-    def hold_tilt(yaw: float) -> tuple[float, float]:
-        """Roll and pitch that stop the vehicle (PX4 holds no position in attitude offboard):
-        a = -kv v, tilt = a / g, at most HOLD_TILT_MAX.  Velocity only: the script's loop
-        sees PX4's telemetry late when lockstep runs many times faster than real time, and a
-        position term then overshoots."""
-        an = -HOLD_KV * s.vn_m_s
-        ae = -HOLD_KV * s.ve_m_s
-        fwd = an * math.cos(yaw) + ae * math.sin(yaw)          # in the heading's axes
-        right = -an * math.sin(yaw) + ae * math.cos(yaw)
-        lim = HOLD_TILT_MAX
-        return (max(-lim, min(lim, math.atan2(right, 9.81))),
-                max(-lim, min(lim, -math.atan2(fwd, 9.81))))
+    def hold(yaw: float) -> tuple[float, float]:
+        return hold_tilt(s.vn_m_s, s.ve_m_s, yaw)
 
     # without RC, PX4 treats OFFBOARD as "no manual control" (v1.13 then stays in hold):
     # COM_RCL_EXCEPT bit 2 exempts offboard from the RC-loss failsafe
@@ -420,7 +427,7 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
         worst = 0.0
         while s.sim_time_s - t_start < step.duration_s:
             if step.hold:
-                r, p = hold_tilt(y)
+                r, p = hold(y)
             send(r, p, y)
             client.pump(0.02)
             excursion = max(excursion, math.hypot(s.north_m - n0, s.east_m - e0))
@@ -435,7 +442,7 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
     t_start = s.sim_time_s
     y = _wrap(yaw0 + math.radians(maneuver.steps[-1].yaw_deg))
     while s.sim_time_s - t_start < maneuver.settle_s:
-        send(*hold_tilt(y), y)
+        send(*hold(y), y)
         client.pump(0.02)
         excursion = max(excursion, math.hypot(s.north_m - n0, s.east_m - e0))
     rep.offboard_excursion_max_m = excursion
