@@ -266,14 +266,15 @@ def _original_args() -> list[str]:
 def _write_report(files: list[Path], folder: Path) -> Path | None:
     """``log report`` of the run's logs into ``folder`` (None, with a note, if it fails: the
     flight's result stands either way)."""
-    from tiltquad_px4.cli.log import cmd_report
+    from tiltquad_px4.cli import build_parser
 
-    files = [f for f in files if f.exists()]
-    args = argparse.Namespace(files=files, out=folder, jobs=1, no_plots=False,
-                              attitude="estimate", strict=False, tiltquad=None)
+    # the options and defaults of 'log report' itself, as a user would type it
+    words = ["log", "report", *(str(f) for f in files if f.exists()), "--out", str(folder),
+             "--jobs", "1"]
+    args = build_parser("log").parse_args(words)
     _say(f"writing the flight report to {folder}")
     try:
-        cmd_report(args)
+        args.func(args)
     except UserError as exc:
         _say(f"report not written: {exc}")
         return None
