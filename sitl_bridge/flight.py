@@ -405,9 +405,6 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
     def send(roll: float, pitch: float, yaw: float) -> None:
         client.set_attitude(roll, pitch, yaw, thrust_for(roll, pitch))
 
-    def hold(yaw: float) -> tuple[float, float]:
-        return hold_tilt(s.vn_m_s, s.ve_m_s, yaw)
-
     # without RC, PX4 treats OFFBOARD as "no manual control" (v1.13 then stays in hold):
     # COM_RCL_EXCEPT bit 2 exempts offboard from the RC-loss failsafe
     if not client.set_param_int("COM_RCL_EXCEPT", 4):
@@ -420,31 +417,32 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
     rep.phases["offboard"] = s.sim_time_s
     say("offboard attitude steps")
     excursion = 0.0
-    for i, step in enumerate(maneuver.steps):
-        r, p = math.radians(step.roll_deg), math.radians(step.pitch_deg)
-        y = _wrap(yaw0 + math.radians(step.yaw_deg))
+
+    def fly_for(duration_s: float, roll: float, pitch: float, yaw: float, hold: bool) -> None:
+        """Stream one set-point (``hold``: roll/pitch from :func:`hold_tilt`) for
+        ``duration_s`` simulated seconds, noting how far the vehicle goes."""
+        nonlocal excursion
         t_start = s.sim_time_s
-        worst = 0.0
-        while s.sim_time_s - t_start < step.duration_s:
-            if step.hold:
-                r, p = hold(y)
-            send(r, p, y)
+        while s.sim_time_s - t_start < duration_s:
+            if hold:
+                roll, pitch = hold_tilt(s.vn_m_s, s.ve_m_s, yaw)
+            send(roll, pitch, yaw)
             client.pump(0.02)
             excursion = max(excursion, math.hypot(s.north_m - n0, s.east_m - e0))
             if time.monotonic() > wall_end:
                 raise FlightError("offboard: wall-clock limit reached")
-        worst = abs(math.degrees(_wrap(s.yaw - y)))
+
+    for i, step in enumerate(maneuver.steps):
+        y = _wrap(yaw0 + math.radians(step.yaw_deg))
+        fly_for(step.duration_s, math.radians(step.roll_deg), math.radians(step.pitch_deg), y,
+                step.hold)
         rep.yaw_tracking.append({"step": i, "yaw_ref_deg": math.degrees(y),
                                  "yaw_end_deg": math.degrees(s.yaw),
-                                 "yaw_error_end_deg": worst,
+                                 "yaw_error_end_deg": abs(math.degrees(_wrap(s.yaw - y))),
                                  "roll_end_deg": math.degrees(s.roll),
                                  "pitch_end_deg": math.degrees(s.pitch)})
-    t_start = s.sim_time_s
-    y = _wrap(yaw0 + math.radians(maneuver.steps[-1].yaw_deg))
-    while s.sim_time_s - t_start < maneuver.settle_s:
-        send(*hold(y), y)
-        client.pump(0.02)
-        excursion = max(excursion, math.hypot(s.north_m - n0, s.east_m - e0))
+    fly_for(maneuver.settle_s, 0.0, 0.0, _wrap(yaw0 + math.radians(maneuver.steps[-1].yaw_deg)),
+            True)
     rep.offboard_excursion_max_m = excursion
     if not client.stop_offboard():
         raise FlightError("leaving OFFBOARD refused")
