@@ -145,15 +145,16 @@ def _integer(v: Any) -> int | None:
     return int(v)
 
 
+def _nulls(xs: list[float]) -> list[float | None]:
+    """NaN -> None (JSON null); one sum() tells whether there is any (NaN, or inf - inf)."""
+    total = sum(xs)
+    return [None if x != x else x for x in xs] if total != total else xs
+
+
 def _array(v: Any) -> list[float | None]:
     if type(v) is list or type(v) is tuple:
-        out = list(map(float, v))
-    else:
-        out = np.asarray(v, dtype=float).ravel().tolist()
-    total = sum(out)
-    if total != total:                 # a NaN somewhere (or inf - inf: both handled below)
-        return [None if x != x else x for x in out]
-    return out
+        return _nulls(list(map(float, v)))
+    return _nulls(np.asarray(v, dtype=float).ravel().tolist())
 
 
 _ENCODE = {"number": _number, "integer": _integer, "array": _array}
@@ -273,11 +274,7 @@ class Recorder:
                 f"unknown field {name!r} for topic {topic}; known: {', '.join(encoders)}"
             )
         if self._numbers_only[topic]:
-            numbers = list(map(float, values.values()))
-            total = sum(numbers)
-            if total != total:                      # a NaN (or inf - inf) among them
-                numbers = [None if x != x else x for x in numbers]
-            msg: dict[str, Any] = dict(zip(values, numbers))
+            msg: dict[str, Any] = dict(zip(values, _nulls(list(map(float, values.values())))))
         else:
             msg = {name: encoders[name](value) for name, value in values.items()}
         cid = self._channel_id(topic)
