@@ -39,6 +39,16 @@ _PARAM_RE = re.compile(
 _MIXER_RE = re.compile(r"^\s*set\s+MIXER\s+(?P<name>\S+)")
 
 
+def airframe_mixer(text: str) -> str | None:
+    """The ``MIXER`` a legacy airframe sets (its last ``set MIXER``, comments ignored)."""
+    mixer = None
+    for line in text.splitlines():
+        m = _MIXER_RE.match(line.split("#", 1)[0])
+        if m:
+            mixer = m["name"]
+    return mixer
+
+
 @dataclass(frozen=True)
 class OutputMap:
     """Which ``controls[]`` index drives each actuator (motors first, then servos).
@@ -103,10 +113,8 @@ class OutputMap:
         except OSError as exc:
             raise UserError(f"{path}: cannot read airframe: {exc.strerror}") from exc
         funcs: dict[int, tuple[int, int]] = {}     # channel -> (function, line)
-        mixer = None
         for lineno, line in enumerate(text.splitlines(), 1):
-            line = line.split("#", 1)[0]
-            m = _PARAM_RE.match(line)
+            m = _PARAM_RE.match(line.split("#", 1)[0])
             if m:
                 name, value = m["name"], m["value"]
                 fm = re.fullmatch(r"(?:PWM_MAIN|HIL_ACT)_FUNC(\d+)", name)
@@ -116,10 +124,7 @@ class OutputMap:
                     except ValueError as exc:
                         raise UserError(f"{path}:{lineno}: {name} is not an integer: "
                                         f"{value!r}") from exc
-                continue
-            m = _MIXER_RE.match(line)
-            if m:
-                mixer = m["name"]
+        mixer = airframe_mixer(text)
         if funcs:
             channels: list[int | None] = [None] * (n_motors + n_servos)
             for ch, (func, lineno) in sorted(funcs.items()):

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from sitl_bridge.outputs import airframe_mixer
 from tiltquad_px4.errors import UserError
 
 #: environment variable set inside the private network namespace
@@ -75,12 +76,7 @@ class Airframe:
         if not m:
             raise UserError(f"--airframe {p}: PX4 airframe files are named NNNNN_model "
                             f"(number = SYS_AUTOSTART), e.g. 22100_tiltquad_aliv3")
-        mixer = None
-        for line in p.read_text().splitlines():
-            mm = re.match(r"\s*set\s+MIXER\s+(\S+)", line.split("#", 1)[0])
-            if mm:
-                mixer = mm[1]
-        return cls(p, int(m[1]), m[2], mixer)
+        return cls(p, int(m[1]), m[2], airframe_mixer(p.read_text()))
 
 
 def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,
@@ -91,32 +87,13 @@ def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,
     from the airframe's folder and put in ``etc/mixers/`` where v1.13's rc.interface loads it.
     """
     etc = workdir / "etc"
-    etc.mkdir(parents=True)
-    special = {"init.d-posix", "mixers"}
-    for entry in build.etc.iterdir():
-        if entry.name not in special:
-            (etc / entry.name).symlink_to(entry.resolve())
-    posix = etc / "init.d-posix"
-    posix.mkdir()
-    for entry in (build.etc / "init.d-posix").iterdir():
-        if entry.name != "airframes":
-            (posix / entry.name).symlink_to(entry.resolve())
-    frames = posix / "airframes"
-    frames.mkdir()
-    src_frames = build.etc / "init.d-posix" / "airframes"
-    if src_frames.is_dir():
-        for entry in src_frames.iterdir():
-            (frames / entry.name).symlink_to(entry.resolve())
-    mixers = etc / "mixers"
-    mixers.mkdir()
-    if (build.etc / "mixers").is_dir():
-        for entry in (build.etc / "mixers").iterdir():
-            (mixers / entry.name).symlink_to(entry.resolve())
+    posix, frames, mixers = etc / "init.d-posix", etc / "init.d-posix" / "airframes", etc / "mixers"
+    _link_entries(build.etc, etc, skip=("init.d-posix", "mixers"))
+    _link_entries(build.etc / "init.d-posix", posix, skip=("airframes",))
+    _link_entries(build.etc / "init.d-posix" / "airframes", frames)
+    _link_entries(build.etc / "mixers", mixers)
     if airframe is not None:
-        target = frames / airframe.path.name
-        if target.exists() or target.is_symlink():
-            target.unlink()
-        shutil.copyfile(airframe.path, target)
+        _copy_over(airframe.path, frames / airframe.path.name)
         # PX4's CMake lists airframes for the build; the runtime script looks the file up
         if airframe.mixer:
             given = {Path(m).name: Path(m) for m in mixer_files}
@@ -124,15 +101,28 @@ def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,
                 name = airframe.mixer + suffix
                 mix = given.get(name, airframe.path.with_name(name))
                 if mix.is_file():
-                    dest = mixers / mix.name
-                    if dest.exists() or dest.is_symlink():
-                        dest.unlink()
-                    shutil.copyfile(mix, dest)
+                    _copy_over(mix, mixers / mix.name)
                 elif suffix == ".main.mix":
                     raise UserError(f"--airframe {airframe.path}: sets MIXER {airframe.mixer} "
                                     f"but {mix} is missing (give it with --mixer or put it "
                                     f"next to the airframe)")
     return etc
+
+
+def _link_entries(src: Path, dest: Path, skip: tuple[str, ...] = ()) -> None:
+    """Make ``dest`` and link every entry of ``src`` (when it exists) into it but ``skip``."""
+    dest.mkdir(parents=True)
+    if src.is_dir():
+        for entry in src.iterdir():
+            if entry.name not in skip:
+                (dest / entry.name).symlink_to(entry.resolve())
+
+
+def _copy_over(src: Path, dest: Path) -> None:
+    """Copy ``src`` to ``dest``, replacing what (or the link that) is there."""
+    if dest.exists() or dest.is_symlink():
+        dest.unlink()
+    shutil.copyfile(src, dest)
 
 
 def px4_command(build: Px4Build, workdir: Path, instance: int) -> list[str]:
