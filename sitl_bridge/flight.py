@@ -23,6 +23,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from sitl_bridge.maneuvers import Maneuver
 
@@ -182,18 +183,32 @@ class PymavlinkClient:
             self._params[m.param_id] = m.param_value
 
     # -- commands -----------------------------------------------------------------------------
+    def _exchange(self, send: Callable[[], None], answer: Callable[[], Any],
+                  timeout_s: float = 1.0, tries: int = 3) -> Any:
+        """``send()``, then read telemetry until ``answer()`` is not None (returned) or
+        ``timeout_s`` passes; up to ``tries`` times.  None when PX4 never answered."""
+        for _ in range(tries):
+            send()
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                self.pump(0.02)
+                got = answer()
+                if got is not None:
+                    return got
+        return None
+
     def command(self, cmd: int, *params: float, timeout_s: float = 3.0) -> int:
         """COMMAND_LONG, retried until PX4 acknowledges it; returns MAV_RESULT."""
         p = list(params) + [0.0] * (7 - len(params))
-        for _ in range(3):
+
+        def send() -> None:
             self._acks.pop(cmd, None)
             self.conn.mav.command_long_send(self.system_id, 1, cmd, 0, *p)
-            deadline = time.monotonic() + timeout_s / 3
-            while time.monotonic() < deadline:
-                self.pump(0.02)
-                if cmd in self._acks:
-                    return self._acks[cmd]
-        raise FlightError(f"no COMMAND_ACK for command {cmd}")
+
+        result = self._exchange(send, lambda: self._acks.get(cmd), timeout_s / 3)
+        if result is None:
+            raise FlightError(f"no COMMAND_ACK for command {cmd}")
+        return result
 
     def connect(self, timeout_s: float, alive: Callable[[], bool] | None = None) -> None:
         deadline = time.monotonic() + timeout_s
@@ -207,42 +222,36 @@ class PymavlinkClient:
         raise FlightError(f"no PX4 HEARTBEAT on the API link within {timeout_s:g} s")
 
     def set_param(self, name: str, value: float) -> None:
-        for _ in range(3):
-            self.conn.mav.param_set_send(self.system_id, 1, name.encode(), float(value),
-                                         self._mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
-            deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline:
-                self.pump(0.02)
-                if abs(self._params.get(name, math.nan) - value) < 1e-4:
-                    return
-        raise FlightError(f"PX4 did not confirm parameter {name} = {value}")
+        confirmed = self._exchange(
+            lambda: self.conn.mav.param_set_send(self.system_id, 1, name.encode(), float(value),
+                                                 self._mavutil.mavlink.MAV_PARAM_TYPE_REAL32),
+            lambda: True if abs(self._params.get(name, math.nan) - value) < 1e-4 else None)
+        if confirmed is None:
+            raise FlightError(f"PX4 did not confirm parameter {name} = {value}")
 
     def set_param_int(self, name: str, value: int) -> bool:
         """An INT32 parameter, PX4's bytewise encoding (the int's bytes in the float field)."""
         import struct
 
         as_float = struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        for _ in range(3):
+
+        def send() -> None:
             self._params.pop(name, None)
             self.conn.mav.param_set_send(self.system_id, 1, name.encode(), as_float,
                                          self._mavutil.mavlink.MAV_PARAM_TYPE_INT32)
-            deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline:
-                self.pump(0.02)
-                got = self._params.get(name)
-                if got is not None:
-                    return struct.pack("<f", got) == struct.pack("<f", as_float) or got == value
-        return False
+
+        def answer() -> bool | None:
+            got = self._params.get(name)
+            if got is None:
+                return None
+            return struct.pack("<f", got) == struct.pack("<f", as_float) or got == value
+
+        return bool(self._exchange(send, answer))
 
     def get_param(self, name: str) -> float | None:
-        for _ in range(3):
-            self.conn.mav.param_request_read_send(self.system_id, 1, name.encode(), -1)
-            deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline:
-                self.pump(0.02)
-                if name in self._params:
-                    return self._params[name]
-        return None
+        return self._exchange(
+            lambda: self.conn.mav.param_request_read_send(self.system_id, 1, name.encode(), -1),
+            lambda: self._params.get(name))
 
     def arm(self) -> bool:
         return self.command(400, 1.0) == 0
