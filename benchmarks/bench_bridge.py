@@ -20,7 +20,9 @@ Baselines measured in the same run, to read the figures against the machine:
    work, i.e. what any simulator pays per lockstep step for its socket on this machine;
 4. the lean run again with this process and the peer pinned to one CPU (strict alternation:
    no cross-CPU wake-up), where the machine allows it.  On a virtual machine a wake-up of an
-   idle CPU is expensive and makes every following microsecond of Python slower.
+   idle CPU is expensive and makes every following microsecond of Python slower;
+5. the same session loop with PX4's part played by the bridge's own thread over TCP (no other
+   CPU to wake, no idle CPU): what the bridge's code costs on this CPU when nothing halts it.
 """
 
 from __future__ import annotations
@@ -190,6 +192,60 @@ def through_bridge(v, sim_s: float, lean: bool, record: bool, workdir: Path,
             "replies": s.replies, "stalls": s.stalls}
 
 
+def same_thread(v, sim_s: float) -> dict:
+    """The bridge's session loop where this thread also plays PX4 over TCP on 127.0.0.1.
+
+    After each sensor message the loop's ``_send`` reads it on PX4's end of the connection and
+    writes the HIL_ACTUATOR_CONTROLS reply there, so the lockstep wait finds it at once: the
+    same code path (session loop, MAVLink, lockstep, controls -> PWM, TCP system calls) with no
+    other CPU to wake.  PX4's part (its recv, packing the reply, its send) is timed in the
+    hook and left out.
+    """
+    from sitl_bridge.link import mavlink2
+    from sitl_bridge.server import Bridge, _Session
+
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    px4_end = socket.create_connection(srv.getsockname())
+    conn, _ = srv.accept()
+    srv.close()
+    for s in (conn, px4_end):
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    px4 = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    reply = px4.hil_actuator_controls_encode(0, [0.0] * 16, 129, 1)
+    t_engage_us = 1_000_000
+    clock = {"peer_s": 0.0, "cpu0": None, "steps0": 0}
+
+    class PeerInThread(_Session):
+        def _send(self, data: bytes) -> None:
+            super()._send(data)
+            if self.t_us < t_engage_us:                  # PX4 not answering yet
+                px4_end.recv(65536)
+                return
+            if clock["cpu0"] is None:
+                clock["cpu0"], clock["steps0"] = time.thread_time(), self.step
+            t0 = time.perf_counter()
+            px4_end.recv(65536)
+            reply.time_usec = self.t_us
+            px4_end.sendall(reply.pack(px4))
+            clock["peer_s"] += time.perf_counter() - t0
+
+    cfg = BridgeConfig(port=0, speed=0.0, free_run_speed=0.0, duration_s=1.0 + sim_s,
+                       stall_timeout_s=5.0, record_path=None, wait_for_heartbeat_s=0.0)
+    session = PeerInThread(Bridge(v, cfg), conn, None)
+    session.heartbeat_seen = True
+    try:
+        session._loop(time.monotonic())
+        cpu_s = time.thread_time() - clock["cpu0"]
+    finally:
+        conn.close()
+        px4_end.close()
+    steps = session.step - clock["steps0"]
+    return {"cpu_us": cpu_s / steps * 1e6, "peer_us": clock["peer_s"] / steps * 1e6,
+            "replies": session.policy.replies}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-seconds", type=float, default=10.0,
@@ -251,6 +307,12 @@ def main() -> int:
                   f"{r['bridge_cpu_us']:6.1f} us CPU/step; bridge's own cost "
                   f"{r['bridge_cpu_us'] - both_us:6.1f} us/step (TCP floor on one CPU "
                   f"{f1['cpu_us']:5.1f} us)")
+        rs = [same_thread(v, args.sim_seconds) for _ in range(args.repeat)]
+        r = min(rs, key=lambda x: x["cpu_us"] - x["peer_us"])
+        print(f"baseline, the same session loop with PX4's reply written by the bridge's own "
+              f"thread (TCP, no other CPU to wake): {r['cpu_us'] - r['peer_us'] - both_us:6.1f} "
+              f"us/step own cost ({r['cpu_us']:6.1f} us CPU/step, of it PX4's part "
+              f"{r['peer_us']:5.1f} us and plant + sensors {both_us:5.1f} us)")
     print(f"targets (lean, no recording, default scheduling): own cost <= 100 us, "
           f"bridge + plant >= 2500 steps/s: {'met' if ok else 'NOT met'}")
     return 0 if ok else 1
