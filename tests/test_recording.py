@@ -170,6 +170,27 @@ def test_truncated_file_reads_complete_chunks(tmp_path):
     np.testing.assert_array_equal(roll, np.arange(len(roll)))   # a clean prefix
 
 
+def test_foreign_json_with_nan_literals_is_read_and_broken_json_is_reported(tmp_path):
+    """Python's json module writes NaN/Infinity literals (not strict JSON): an MCAP of another
+    tool holding them still reads; a message that is no JSON at all is named as a problem."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cid = w.register_channel("/foreign", "json", sid)
+        for i, data in enumerate((json.dumps({"a": float("nan"), "b": 1.5}),
+                                  json.dumps({"a": 2.0, "b": float("inf")}), "{not json")):
+            w.add_message(cid, log_time=i * 1000, data=data.encode(), publish_time=i * 1000)
+        w.finish()
+    rec = read_recording(path)
+    a, b = rec["/foreign"]["a"], rec["/foreign"]["b"]
+    assert np.isnan(a[0]) and a[1] == 2.0 and b[0] == 1.5 and b[1] == np.inf
+    assert rec.problems == ["undecodable JSON message on /foreign"]
+
+
 def test_bad_files_raise_user_errors_naming_the_file(tmp_path):
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
