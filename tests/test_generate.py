@@ -206,7 +206,9 @@ def test_modern_airframes_and_params_agree(out):
     sitl = script_params(out / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3")
     assert hw == pytest.approx(params)
     assert sitl.pop("EKF2_GPS_CTRL") == 5  # SITL only: baro height, no GNSS altitude
-    assert "EKF2_GPS_CTRL" not in params and "EKF2_GPS_CTRL" not in hw
+    assert sitl.pop("EKF2_GND_EFF_DZ") == 0  # SITL only: the simulated baro has no ground effect
+    for name in ("EKF2_GPS_CTRL", "EKF2_GND_EFF_DZ"):
+        assert name not in params and name not in hw
     assert {k: v for k, v in params.items() if not k.startswith(("HIL_", "PWM_MAIN_M",
                                                                   "PWM_MAIN_D"))} == sitl
     for n, func in enumerate([101, 102, 103, 104, 201, 202, 203, 204], start=1):
@@ -300,6 +302,19 @@ def test_thrust_model_factor_fits_a_linear_motor(tmp_path):
     path.write_text(text)
     # relative thrust ((21 + x)^2 - 21^2) / (22^2 - 21^2) = (42 x + x^2) / 43: factor 1/43
     assert thrust_model_factor(load_vehicle(path)) == round(1 / 43, 3)
+
+
+def test_only_sitl_airframes_turn_off_the_baro_ground_effect_dead_zone(out):
+    """The simulated barometer has no ground effect: both SITL airframes set PX4's dead zone
+    to 0; hardware airframes keep PX4's default (real rotors do raise the pressure)."""
+    sitl = [out / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3",
+            out / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3"]
+    assert all(path.is_file() for path in sitl)
+    for path in (out / "airframes").rglob("*"):
+        if not path.is_file():
+            continue
+        found = re.findall(r"^param set-default EKF2_GND_EFF_DZ (\S+)$", path.read_text(), re.M)
+        assert found == (["0"] if path in sitl else []), path
 
 
 def test_sitl_airframes_tell_px4_the_simulated_gps_delay(out, tmp_path):

@@ -387,14 +387,15 @@ def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: s
                  "    battery warning a warning only, so a simulated battery cannot end a "
                  "test flight",
                  "    with a return-to-launch right after take-off."]
-        head += _gps_delay_head(v)
+        head += _gps_delay_head(v) + _ground_effect_head()
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     if sitl:
         lines += ["param set-default MAV_TYPE 2", "param set-default SYS_CTRL_ALLOC 0"]
     lines += [f"param set-default MPC_THR_HOVER {_param_float(hover.value)}"]
     if sitl:
         lines += ["param set-default SIM_BAT_MIN_PCT 100", "param set-default COM_LOW_BAT_ACT 0",
-                  f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}"]
+                  f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}",
+                  f"param set-default {SITL_GROUND_EFFECT.name} {SITL_GROUND_EFFECT.text()}"]
     lines += ["", "# Set mixer", f"set MIXER {mixer}"]
     if layout == "main4+aux4":
         lines += [f"set MIXER_AUX {mixer}",
@@ -420,8 +421,11 @@ class Param:
         return _param_float(float(self.value))
 
 
+#: SITL airframes only: no barometer ground-effect dead zone (the simulated barometer has no
+#: ground effect), see _ground_effect_head
+SITL_GROUND_EFFECT = Param("EKF2_GND_EFF_DZ", 0.0, REAL32)
 #: modern SITL airframe only: height from the barometer (no GNSS altitude), see the header
-SITL_ONLY_MODERN = (Param("EKF2_GPS_CTRL", 5, INT32),)
+SITL_ONLY_MODERN = (Param("EKF2_GPS_CTRL", 5, INT32), SITL_GROUND_EFFECT)
 
 
 def _param_float(x: float) -> str:
@@ -620,6 +624,21 @@ def _gps_delay_head(v: Vehicle) -> list[str]:
             "    (velocity 0.10 -> 0.03 m/s)."]
 
 
+def _ground_effect_head() -> list[str]:
+    return ["    EKF2_GND_EFF_DZ 0: PX4's default dead zone of 4 m ignores the barometer's "
+            "negative innovations",
+            "    while the land detector reports ground effect (take-off, landing), for the "
+            "pressure rise under",
+            "    real rotors near the ground. The simulated barometer has no ground effect, so "
+            "the dead zone",
+            "    only let the height estimate run high in the climb: PX4 v1.16.1 hovered 0.12 m "
+            "below its",
+            "    set-point (true 1.84 m at 2 m), with 0 at 1.985-2.023 m. (PX4 v1.13 ends "
+            "0.1-0.2 m either way",
+            "    for another reason: it estimates a barometer bias against the noisy GNSS "
+            "altitude.)"]
+
+
 def _param_lines(params: tuple[Param, ...]) -> list[str]:
     return [f"param set-default {p.name} {p.text()}" for p in params]
 
@@ -659,7 +678,7 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
                  "    by default (bit 1) and which made the hover wander by about +-0.1 m at "
                  "0.2 Hz;",
                  "    height then comes from the barometer, as with PX4 v1.13's defaults."]
-        head += _gps_delay_head(v)
+        head += _gps_delay_head(v) + _ground_effect_head()
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     lines += _param_lines(mc.params_ca)
     lines += ["", "# Flight parameters (see the header)"]
