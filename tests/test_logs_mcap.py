@@ -162,6 +162,36 @@ def test_estimation_error_and_lockstep_of_a_bridge_style_recording(tmp_path):
     assert ls["sim_time_s"] == pytest.approx(7.996)
 
 
+def test_position_estimate_error_is_measured_from_the_aligned_origins(tmp_path):
+    """Estimate and truth with different origins (as PX4's EKF and the simulator's reference):
+    the offset over the window's first 0.5 s is removed and reported; what builds up after
+    it (here a height estimate running 0.12 m high from t = 2 s) is the error."""
+    path = tmp_path / "sim.mcap"
+    offset = np.array([0.3, -0.2, 0.05])
+    with Recorder(path) as rec:
+        for i in range(1000):                          # 4 s at 250 Hz
+            t = i * 0.004
+            truth = np.array([0.5 * t, 0.0, -min(t, 2.0)])
+            drift = np.array([0.0, 0.0, -0.12 if t >= 2.0 else 0.0])
+            est = truth + offset + drift
+            rec.write("/truth/state", t, dict(zip(("x", "y", "z"), truth.tolist()),
+                                              roll=0.0, pitch=0.0, yaw=0.0))
+            rec.write("/estimate/state", t, dict(zip(("x", "y", "z"), est.tolist()),
+                                                 roll=0.0, pitch=0.0, yaw=0.0))
+    m = analyse(load_log(path)).metrics
+    pos = m["position_estimation"]
+    for k, ax in enumerate("xyz"):
+        assert pos[ax]["offset_m"] == pytest.approx(offset[k], abs=1e-9)
+    assert pos["x"]["max_abs_m"] < 1e-9 and pos["y"]["max_abs_m"] < 1e-9
+    assert pos["z"]["max_abs_m"] == pytest.approx(0.12, abs=1e-9)
+    assert pos["z"]["rmse_m"] == pytest.approx(0.12 * math.sqrt(0.5), rel=0.01)  # half the time
+    # the truth alone (a simulator run without estimate) has nothing to compare
+    alone = tmp_path / "truth.mcap"
+    with Recorder(alone) as rec:
+        rec.write("/truth/state", 0.0, {"x": 0.0, "y": 0.0, "z": 0.0})
+    assert analyse(load_log(alone)).metrics["position_estimation"] == {}
+
+
 def test_log_report_of_a_simulator_run_matches_its_own_metrics(tmp_path):
     """The simulator's metrics.json and `log report --attitude truth` of its run.mcap use the
     one metric code path: the same step responses."""

@@ -428,6 +428,7 @@ def analyse(log: FlightLog) -> Analysis:
     if not m["vibration"]:
         missing.append("vibration spectrum: no gyro/accelerometer data")
     m["estimation"] = _estimation(log, window)
+    m["position_estimation"] = _position_estimation(log, window)
     m["lockstep"] = _lockstep(log)
     m["missing"] = missing
     return Analysis(metrics=m, window=window, series=series, missing=missing)
@@ -449,6 +450,42 @@ def _estimation(log: FlightLog, window) -> dict[str, Any]:
         st = mt.error_stats(err)
         out[ax] = {"rmse_deg": st.rmse * deg, "mean_abs_deg": st.mean_abs * deg,
                    "max_abs_deg": st.max_abs * deg, "samples": st.n}
+    return out
+
+
+#: how long after the window's start the two position frames are aligned (on the ground)
+POSITION_ALIGN_S = 0.5
+
+
+def _position_estimation(log: FlightLog, window) -> dict[str, Any]:
+    """Position estimate against the simulation's truth, per NED axis in m (simulations only).
+
+    A PX4 log's estimate and truth have different origins (the EKF's against the simulator's
+    reference point), so the mean difference over the first ``POSITION_ALIGN_S`` of the window
+    (armed, still on the ground) is removed and reported as ``offset_m``: the errors are those
+    accumulated since then, e.g. a height estimate that runs off in the climb.
+    """
+    if not log.has("position", "truth_position"):
+        return {}
+    e, tr = log.signals["position"], log.signals["truth_position"]
+    if e.source == tr.source or not len(tr):
+        return {}
+    inside = _mask(e.t, window) & (e.t >= tr.t[0]) & (e.t <= tr.t[-1])
+    if not inside.any():
+        return {}
+    t0 = float(e.t[inside][0])
+    align = inside & (e.t <= t0 + POSITION_ALIGN_S)
+    out: dict[str, Any] = {}
+    for ax in ("x", "y", "z"):
+        diff = e.column(ax) - mt.resample(tr.t, tr.column(ax), e.t)
+        d0 = diff[align]
+        d0 = d0[np.isfinite(d0)]
+        if not d0.size:
+            continue
+        offset = float(d0.mean())
+        st = mt.error_stats(diff[inside] - offset)
+        out[ax] = {"rmse_m": st.rmse, "mean_abs_m": st.mean_abs, "max_abs_m": st.max_abs,
+                   "offset_m": offset, "samples": st.n}
     return out
 
 

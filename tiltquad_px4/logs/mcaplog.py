@@ -74,10 +74,14 @@ def read_mcap(path: Path) -> FlightLog:
                 ("roll", "pitch", "yaw"), "rad", f"{est} roll/pitch/yaw")
         log.add("rates", t(est), pick(est, ("p", "q", "r")), ("p", "q", "r"), "rad/s",
                 f"{est} p/q/r")
+        log.add("position", t(est), pick(est, ("x", "y", "z")), ("x", "y", "z"), "m",
+                f"{est} x/y/z")
     if "/truth/state" in rec:
         log.add("truth_attitude", t("/truth/state"), pick("/truth/state", ("roll", "pitch",
                                                                             "yaw")),
                 ("roll", "pitch", "yaw"), "rad", "/truth/state roll/pitch/yaw")
+        log.add("truth_position", t("/truth/state"), pick("/truth/state", ("x", "y", "z")),
+                ("x", "y", "z"), "m", "/truth/state x/y/z")
     if "/reference" in rec:
         log.add("attitude_setpoint", t("/reference"), pick("/reference", ("roll", "pitch",
                                                                            "yaw")),

@@ -22,6 +22,8 @@ name                          columns                          unit
 ``in_air``                    in_air                           0/1
 ``gyro`` / ``accel``          x, y, z                          rad/s, m/s^2 (raw IMU)
 ``truth_attitude``            roll, pitch, yaw                 rad (simulation truth)
+``position``                  x, y, z                          m NED (estimate)
+``truth_position``            x, y, z                          m NED (simulation truth)
 ============================  ===============================  =========================
 """
 

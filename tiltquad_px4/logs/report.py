@@ -229,7 +229,8 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
             parts.append(_Plot("spectrum", "vibration spectrum", psds))
     else:
         parts.append("<p class='muted'>No gyro/accelerometer data.</p>")
-    if m["estimation"] or m["lockstep"]:
+    pos = m.get("position_estimation") or {}
+    if m["estimation"] or pos or m["lockstep"]:
         parts.append("<h2>Simulation and bridge</h2>")
         if m["estimation"]:
             parts.append("<p>Estimate against the simulation's truth over the window:</p>")
@@ -237,6 +238,14 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
                                  "max |error| [deg]", "samples"],
                                 [[ax, d["rmse_deg"], d["mean_abs_deg"], d["max_abs_deg"],
                                   d["samples"]] for ax, d in m["estimation"].items()]))
+        if pos:
+            parts.append("<p>Position estimate against the truth over the window (NED; the "
+                         "two frames aligned over the window's first 0.5 s, on the ground: "
+                         "the errors are those built up since):</p>")
+            parts.append(_table(["axis", "RMSE [m]", "mean |error| [m]", "max |error| [m]",
+                                 "origin offset removed [m]", "samples"],
+                                [[ax, d["rmse_m"], d["mean_abs_m"], d["max_abs_m"],
+                                  d["offset_m"], d["samples"]] for ax, d in pos.items()]))
         if m["lockstep"]:
             parts.append("<p>Lockstep with PX4:</p>")
             parts.append(_table(["quantity", "value"], [[k, v] for k, v in

@@ -30,7 +30,8 @@ TOPICS = (
     "vehicle_angular_velocity", "actuator_controls_0", "vehicle_torque_setpoint",
     "vehicle_thrust_setpoint", "actuator_motors", "actuator_servos", "actuator_outputs",
     "vehicle_status", "vehicle_land_detected", "sensor_combined",
-    "vehicle_attitude_groundtruth",
+    "vehicle_attitude_groundtruth", "vehicle_local_position",
+    "vehicle_local_position_groundtruth",
 )
 
 #: MAV_TYPE -> vehicle type
@@ -164,6 +165,12 @@ def read_ulog(path: Path, full: bool = False) -> FlightLog:
     if gt is not None:
         log.add("truth_attitude", ts(gt), euler_from_quaternion(cols(gt, "q[{}]", 4)),
                 ("roll", "pitch", "yaw"), "rad", "vehicle_attitude_groundtruth.q")
+    for topic, name in (("vehicle_local_position", "position"),
+                        ("vehicle_local_position_groundtruth", "truth_position")):
+        lp = data.get((topic, 0))
+        if lp is not None and all(k in lp for k in ("x", "y", "z")):
+            log.add(name, ts(lp), np.column_stack([lp["x"], lp["y"], lp["z"]]).astype(float),
+                    ("x", "y", "z"), "m", f"{topic}.x/y/z")
     sp = data.get(("vehicle_attitude_setpoint", 0))
     if sp is not None:
         q = cols(sp, "q_d[{}]", 4) if "q_d[0]" in sp else np.zeros((len(sp["timestamp"]), 4))
