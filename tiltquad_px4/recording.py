@@ -163,8 +163,7 @@ def _finite(xs: list[float]) -> list[float]:
     """
     if not math.isfinite(sum(xs)):
         for x in xs:
-            if x in _INFINITIES:
-                raise ValueError(f"JSON has no infinity ({x})")
+            _number(x)
     return xs
 
 
