@@ -395,7 +395,7 @@ def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: s
     if sitl:
         lines += ["param set-default SIM_BAT_MIN_PCT 100", "param set-default COM_LOW_BAT_ACT 0",
                   f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}",
-                  f"param set-default {SITL_GROUND_EFFECT.name} {SITL_GROUND_EFFECT.text()}"]
+                  *_param_lines((SITL_GROUND_EFFECT,))]
     lines += ["", "# Set mixer", f"set MIXER {mixer}"]
     if layout == "main4+aux4":
         lines += [f"set MIXER_AUX {mixer}",
