@@ -46,9 +46,9 @@ from sitl_bridge import BridgeConfig  # noqa: E402
 from sitl_bridge.config import Home  # noqa: E402
 from sitl_bridge.feed import SensorFeed  # noqa: E402
 from tests.px4_standin.harness import BridgeThread, start_standin  # noqa: E402
-from tiltquad_px4.dynamics import Plant  # noqa: E402
-from tiltquad_px4.linear import hover_trim  # noqa: E402
-from tiltquad_px4.vehicle import load_vehicle  # noqa: E402
+from tiltquad_px4.model.dynamics import Plant  # noqa: E402
+from tiltquad_px4.model.linear import hover_trim  # noqa: E402
+from tiltquad_px4.model.vehicle import load_vehicle  # noqa: E402
 
 
 def plant_alone(v, n: int) -> tuple[float, float]:

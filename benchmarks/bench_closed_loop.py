@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from tiltquad_px4.actuators import motor_speed_command, servo_angle_target, servo_hold
-from tiltquad_px4.dynamics import Plant, _rhs
-from tiltquad_px4.linear import linearize
+from tiltquad_px4.model.actuators import motor_speed_command, servo_angle_target, servo_hold
+from tiltquad_px4.model.dynamics import Plant, _rhs
+from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.recording import Recorder
-from tiltquad_px4.scenarios import BUILTIN, load_scenario
-from tiltquad_px4.sim import SimConfig, Simulation
-from tiltquad_px4.sim_run import SIM_CHANNELS
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.sim.run import SIM_CHANNELS
+from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim.simulator import SimConfig, Simulation
 
 TARGET = 20.0
 

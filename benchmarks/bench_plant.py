@@ -16,10 +16,10 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from tiltquad_px4.actuators import motor_speed_command, servo_angle_target
-from tiltquad_px4.dynamics import BatchPlant, Plant, _rhs
-from tiltquad_px4.linear import hover_trim
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.model.actuators import motor_speed_command, servo_angle_target
+from tiltquad_px4.model.dynamics import BatchPlant, Plant, _rhs
+from tiltquad_px4.model.linear import hover_trim
+from tiltquad_px4.model.vehicle import load_vehicle
 
 DT = 0.001
 

@@ -1,6 +1,6 @@
 """What the simulator tells PX4 each sensor period: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION.
 
-The readings come from the project's sensor models (:mod:`tiltquad_px4.sensors`, thesis
+The readings come from the project's sensor models (:mod:`tiltquad_px4.model.sensors`, thesis
 section 2.6) evaluated on the plant's truth; this module only schedules them at their rates and
 puts them in PX4's units and frames (px4-interfaces.md section 2):
 
@@ -24,8 +24,8 @@ from sitl_bridge.link import (
     MAG_FIELDS,
     MavlinkLink,
 )
-from tiltquad_px4.dynamics import ned_to_body
-from tiltquad_px4.sensors import SensorSuite, altitude_from_pressure, ned_to_geodetic
+from tiltquad_px4.model.dynamics import ned_to_body
+from tiltquad_px4.model.sensors import SensorSuite, altitude_from_pressure, ned_to_geodetic
 
 #: UTC time of simulated time zero in HIL_GPS (PX4 stores it as time_utc_usec): 2026-01-01
 GPS_UTC_START_US = 1_767_225_600_000_000
@@ -58,7 +58,7 @@ class SensorSample:
     mag: tuple[float, float, float] | None
     pressure_pa: float | None
     temperature_c: float | None
-    gps: object | None          # tiltquad_px4.sensors.GpsFix
+    gps: object | None          # tiltquad_px4.model.sensors.GpsFix
     fields_updated: int
 
 
@@ -107,7 +107,7 @@ class SensorFeed:
         self.eph_m = max(noise_h, 0.3)
         self.epv_m = max(float(np.asarray(s.gps.position_noise, float)[2]), 0.4)
         self.sea_level_pressure = float(s.barometer.sea_level_pressure)
-        # flat earth about home, as tiltquad_px4.sensors.ned_to_geodetic (precomputed)
+        # flat earth about home, as tiltquad_px4.model.sensors.ned_to_geodetic (precomputed)
         self._lat0, self._lon0, self._alt0 = home.as_tuple()
         self._deg_per_m_n = float(ned_to_geodetic((1.0, 0.0, 0.0), home.as_tuple())[0]
                                   - self._lat0)

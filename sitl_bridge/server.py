@@ -75,7 +75,7 @@ class SessionSummary:
 
 
 def _default_plant(vehicle, dt: float):
-    from tiltquad_px4.dynamics import Plant
+    from tiltquad_px4.model.dynamics import Plant
 
     return Plant(vehicle, dt=dt)
 
@@ -94,8 +94,8 @@ class Bridge:
     progress : callable or None
         Receives one-line status messages (the CLI prints them to stderr).
     plant_factory : callable or None
-        ``plant_factory(vehicle, dt)`` -> a plant with the :class:`tiltquad_px4.dynamics.Plant`
-        interface (default: that class).
+        ``plant_factory(vehicle, dt)`` -> a plant with the
+        :class:`tiltquad_px4.model.dynamics.Plant` interface (default: that class).
     """
 
     def __init__(self, vehicle, config: BridgeConfig, output_map: OutputMap | None = None, *,

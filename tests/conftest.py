@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tiltquad_px4.vehicle import Vehicle, load_vehicle
+from tiltquad_px4.model.vehicle import Vehicle, load_vehicle
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"

@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4.actuators import (
+from tiltquad_px4.model.actuators import (
     motor_pwm_for_speed,
     steady_motor_speed,
     steady_servo_angle,
     thrust,
     torque,
 )
-from tiltquad_px4.dynamics import Plant
+from tiltquad_px4.model.dynamics import Plant
 
 
 def test_motor_static_map_saturation_dead_zone_and_integer_pwm(aliv3):

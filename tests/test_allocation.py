@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiltquad_px4.allocation import allocate, allocate_px4_custom, px4_custom_effectiveness
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.model.allocation import allocate, allocate_px4_custom, px4_custom_effectiveness
+from tiltquad_px4.model.vehicle import load_vehicle
 
 KT, KQ, KD, KS, D = 1.105e-5, 1.65e-7, 1.05, 2.0944e-3, 0.30
 M, G = 1.903, 9.81

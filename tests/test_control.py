@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4.control import (
+from tiltquad_px4.gnc.control import (
     ATTITUDE_STATES,
     THESIS_SEPARATE,
     THESIS_WITH_ESTIMATORS,
@@ -22,9 +22,9 @@ from tiltquad_px4.control import (
     lqr,
     quaternion_error,
 )
-from tiltquad_px4.dynamics import quaternion_from_euler
-from tiltquad_px4.linear import linearize
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.model.dynamics import quaternion_from_euler
+from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.vehicle import load_vehicle
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4.dynamics import (
+from tiltquad_px4.model.dynamics import (
     BatchPlant,
     Plant,
     euler_rate_matrix,
@@ -16,8 +16,8 @@ from tiltquad_px4.dynamics import (
     rotation_from_euler,
     rotation_matrix,
 )
-from tiltquad_px4.linear import hover_trim, state_derivative
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.model.linear import hover_trim, state_derivative
+from tiltquad_px4.model.vehicle import load_vehicle
 
 from .conftest import DATA
 
@@ -56,7 +56,7 @@ def test_forces_and_moments_equal_eq_2_4_1_at_random_tilts(aliv3):
 
 def test_gimbal_model_agrees_with_eq_2_5_14_to_second_order(aliv3, tmp_path):
     """An exact two-servo gimbal differs from eq. 2.5.14 only at third order in the tilt."""
-    from tiltquad_px4.vehicle import vehicle_to_toml
+    from tiltquad_px4.model.vehicle import vehicle_to_toml
 
     text = vehicle_to_toml(aliv3).replace('tilt_model = "thesis"', 'tilt_model = "gimbal"')
     p = tmp_path / "gimbal.toml"
@@ -204,7 +204,7 @@ def test_all_tilt_vehicle_translates_without_tilting_core():
 
 
 def test_ned_to_body_is_the_transposed_rotation_matrix():
-    from tiltquad_px4.dynamics import ned_to_body, rotation_matrix
+    from tiltquad_px4.model.dynamics import ned_to_body, rotation_matrix
 
     rng = np.random.default_rng(3)
     for _ in range(200):

@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4.dynamics import euler_from_quaternion, quaternion_from_euler, rotation_matrix
-from tiltquad_px4.estimation import (
+from tiltquad_px4.gnc.estimation import (
     Q_EKF,
     R_EKF,
     AcceleratedAltitudeKf,
@@ -17,6 +16,11 @@ from tiltquad_px4.estimation import (
     ThesisAltitudeKf,
     ThesisAttitudeEkf,
     magnetometer_angles,
+)
+from tiltquad_px4.model.dynamics import (
+    euler_from_quaternion,
+    quaternion_from_euler,
+    rotation_matrix,
 )
 
 G = 9.81

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiltquad_px4.allocation import allocate, allocate_px4_custom
-from tiltquad_px4.linear import linearize
+from tiltquad_px4.model.allocation import allocate, allocate_px4_custom
+from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.px4.generate import generate
 from tiltquad_px4.px4.mixer_compare import compare
 from tiltquad_px4.px4.mixer_file import SimpleMixer, pwm_exact, read_mixer_file
@@ -232,7 +232,7 @@ def test_legacy_airframe_in_the_style_of_appendix_a1(out):
 
 
 def test_vehicle_with_all_rotors_tilting_about_y_gives_sensible_files(tmp_path):
-    from tiltquad_px4.vehicle import load_vehicle
+    from tiltquad_px4.model.vehicle import load_vehicle
 
     spec = str(DATA / "quad_all_tilt_y.toml")
     v = load_vehicle(spec)
@@ -263,7 +263,7 @@ def test_vehicle_with_all_rotors_tilting_about_y_gives_sensible_files(tmp_path):
 
 
 def test_flight_parameters_from_the_model_trim(out, aliv3):
-    from tiltquad_px4.allocation import thrust_model_factor
+    from tiltquad_px4.model.allocation import thrust_model_factor
     from tiltquad_px4.px4.generate import modern_config
 
     x0 = (linearize(aliv3).trim.pwm[0] - 1000.0) / 1000.0  # motor signal at hover
@@ -289,8 +289,8 @@ def test_flight_parameters_from_the_model_trim(out, aliv3):
 
 
 def test_thrust_model_factor_fits_a_linear_motor(tmp_path):
-    from tiltquad_px4.allocation import thrust_model_factor
-    from tiltquad_px4.vehicle import load_vehicle
+    from tiltquad_px4.model.allocation import thrust_model_factor
+    from tiltquad_px4.model.vehicle import load_vehicle
 
     # pwm_zero far below pwm_min: T ~ (pwm - pwm_zero)^2 is nearly linear over 1000..2000 us
     # (not a real ESC; only the fit is checked)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tiltquad_px4.linear import (
+from tiltquad_px4.model.linear import (
     a_thesis_form,
     bv_thesis_form,
     controllability_matrix,
@@ -14,7 +14,7 @@ from tiltquad_px4.linear import (
     measurement_matrix,
     observability_matrix,
 )
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.model.vehicle import load_vehicle
 
 from .conftest import DATA
 
@@ -76,7 +76,7 @@ def test_ranks(lin):
 
 def test_linearisation_predicts_the_nonlinear_plant(aliv3, lin):
     """Hover with theta2 held 1 us off trim: the plant's accelerations equal B du."""
-    from tiltquad_px4.dynamics import Plant
+    from tiltquad_px4.model.dynamics import Plant
 
     plant = Plant(aliv3, dt=1e-5)
     plant.reset(position=(0, 0, -5), at_trim=True)

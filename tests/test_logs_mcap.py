@@ -195,9 +195,9 @@ def test_position_estimate_error_is_measured_from_the_aligned_origins(tmp_path):
 def test_log_report_of_a_simulator_run_matches_its_own_metrics(tmp_path):
     """The simulator's metrics.json and `log report --attitude truth` of its run.mcap use the
     one metric code path: the same step responses."""
-    from tiltquad_px4.scenarios import load_scenario
-    from tiltquad_px4.sim_run import run_to_folder
-    from tiltquad_px4.vehicle import load_vehicle
+    from tiltquad_px4.model.vehicle import load_vehicle
+    from tiltquad_px4.sim.run import run_to_folder
+    from tiltquad_px4.sim.scenarios import load_scenario
 
     sim = run_to_folder(load_vehicle("aliv3"), load_scenario("attitude-steps"), tmp_path / "sim",
                         plots=False, progress=False)

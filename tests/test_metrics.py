@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4.metrics import (
+from tiltquad_px4.sim.metrics import (
     detect_steps,
     error_stats,
     lag_xcorr,

@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4.dynamics import Plant
-from tiltquad_px4.linear import hover_trim
-from tiltquad_px4.model_aided import ModelAidedAltitudeKf, ModelAidedNoise, ThrustModel
-from tiltquad_px4.scenarios import load_scenario
-from tiltquad_px4.sim import SimConfig, Simulation
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.gnc.model_aided import ModelAidedAltitudeKf, ModelAidedNoise, ThrustModel
+from tiltquad_px4.model.dynamics import Plant
+from tiltquad_px4.model.linear import hover_trim
+from tiltquad_px4.model.vehicle import load_vehicle
+from tiltquad_px4.sim.scenarios import load_scenario
+from tiltquad_px4.sim.simulator import SimConfig, Simulation
 
 G = 9.81
 DT = 0.025                       # attitude period (40 Hz)

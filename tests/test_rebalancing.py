@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4 import rebalancing as rb
-from tiltquad_px4.dynamics import forces_moments, rotation_from_euler
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.model import rebalancing as rb
+from tiltquad_px4.model.dynamics import forces_moments, rotation_from_euler
+from tiltquad_px4.model.vehicle import load_vehicle
 
 from .conftest import DATA
 

@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tiltquad_px4.sensors import (
+from tiltquad_px4.model.sensors import (
     Accelerometer,
     Barometer,
     Gps,
@@ -189,9 +189,9 @@ def test_same_seed_same_readings():
 
 
 def test_suite_from_the_aliv3_file_reads_a_plant_at_rest():
-    from tiltquad_px4.dynamics import Plant
-    from tiltquad_px4.sensors import SensorSuite
-    from tiltquad_px4.vehicle import load_vehicle
+    from tiltquad_px4.model.dynamics import Plant
+    from tiltquad_px4.model.sensors import SensorSuite
+    from tiltquad_px4.model.vehicle import load_vehicle
 
     v = load_vehicle("aliv3")
     s = SensorSuite.from_vehicle(v, np.random.default_rng(0), home_altitude=100.0)
@@ -211,8 +211,8 @@ def test_suite_from_the_aliv3_file_reads_a_plant_at_rest():
 def test_single_sample_measure_equals_the_array_model():
     """measure() (plain floats, one sample) gives what sample() (arrays) gives for the same
     truth and the same noise draws, at random states, in saturation and with NaN."""
-    from tiltquad_px4.dynamics import Plant
-    from tiltquad_px4.vehicle import load_vehicle
+    from tiltquad_px4.model.dynamics import Plant
+    from tiltquad_px4.model.vehicle import load_vehicle
 
     v = load_vehicle("aliv3")
     p = Plant(v)

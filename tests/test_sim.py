@@ -11,12 +11,12 @@ import pytest
 
 from tiltquad_px4.cli import main
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.linear import linearize
+from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.recording import read_recording
-from tiltquad_px4.scenarios import BUILTIN, load_scenario
-from tiltquad_px4.sim import SimConfig
-from tiltquad_px4.sim_run import run_to_folder
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.sim.run import run_to_folder
+from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim.simulator import SimConfig
 
 ISSUE_SCENARIOS = ["attitude-steps", "altitude-step", "altitude-under-attitude-steps",
                    "position-steps", "position-hold", "estimation", "full-system",
@@ -139,7 +139,7 @@ def test_unfavourable_start_meets_the_thesis_figures(aliv3, tmp_path):
 
 def test_mixer_in_the_loop_hovers_and_steps(aliv3, roll_step, tmp_path):
     """The PX4-style cascade through the generated ALIV3 mixer files flies a roll step."""
-    from tiltquad_px4.sim_mixer import mixer_for
+    from tiltquad_px4.sim.mixer_loop import mixer_for
 
     v, lin = aliv3
     mixer = mixer_for("aliv3", v, out_dir=tmp_path / "px4")
@@ -169,7 +169,7 @@ def test_cli_sim_run_and_errors(roll_step, tmp_path, capsys):
 
 
 def test_ctrl_c_leaves_a_readable_recording(roll_step, tmp_path, monkeypatch):
-    import tiltquad_px4.sim_run as sim_run
+    import tiltquad_px4.sim.run as sim_run
 
     def interrupting(label):
         def show(frac):

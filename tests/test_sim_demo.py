@@ -6,7 +6,7 @@ import copy
 
 import pytest
 
-from tiltquad_px4.sim_demo import TABLE_4_2, TABLE_4_3, build_summary, table_markdown
+from tiltquad_px4.sim.demo import TABLE_4_2, TABLE_4_3, build_summary, table_markdown
 
 
 def _step(signal, rise, settle, overshoot=0.0):

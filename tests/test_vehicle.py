@@ -10,7 +10,7 @@ import pytest
 import tomllib
 
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.vehicle import load_vehicle, parse_vehicle, vehicle_to_toml
+from tiltquad_px4.model.vehicle import load_vehicle, parse_vehicle, vehicle_to_toml
 
 from .conftest import DATA
 

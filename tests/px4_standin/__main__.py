@@ -31,7 +31,7 @@ from tests.px4_standin.mavlink_api import Telemetry, UdpLink
 from tests.px4_standin.mission import Mission
 from tests.px4_standin.simlink import ReplyGate, SimulatorLink, connect
 from tests.px4_standin.ulog import ULogWriter
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.model.vehicle import load_vehicle
 
 
 def _info(text: str) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 from tests.px4_standin.control import FlightController
 from tests.px4_standin.estimator import StandInEstimator
 from tests.px4_standin.simlink import StaleDetector
-from tiltquad_px4.dynamics import quaternion_from_euler
+from tiltquad_px4.model.dynamics import quaternion_from_euler
 
 EARTH_RADIUS_M = 6378137.0
 #: PX4 custom main modes / AUTO sub modes

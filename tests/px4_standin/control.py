@@ -2,7 +2,7 @@
 
 Position P -> velocity PI -> thrust vector (PX4's multicopter position controller structure,
 written here because the project has no position controller for PX4), then the project's
-PX4-style attitude/rate cascade (:class:`tiltquad_px4.control.CascadeController`) and the
+PX4-style attitude/rate cascade (:class:`tiltquad_px4.gnc.control.CascadeController`) and the
 project's generated mixer (``mixers/tilt_quad_main8.main.mix`` evaluated by
 :mod:`tiltquad_px4.px4.mixer_file`), as PX4 would run them.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tiltquad_px4.control import CascadeController, CascadeGains
+from tiltquad_px4.gnc.control import CascadeController, CascadeGains
 from tiltquad_px4.px4.mixer_file import read_mixer_file
 
 #: the generated 8-output mixer of the built-in ALIV3

@@ -1,9 +1,9 @@
 """State estimate of the stand-in autopilot -- TEST STAND-IN.
 
 Attitude: the project's quaternion complementary filter
-(:class:`tiltquad_px4.estimation.QuaternionAttitudeFilter`, 3-D magnetometer model).
+(:class:`tiltquad_px4.gnc.estimation.QuaternionAttitudeFilter`, 3-D magnetometer model).
 Height: the project's accelerometer-aided altitude KF
-(:class:`tiltquad_px4.estimation.AcceleratedAltitudeKf`) on the barometer.
+(:class:`tiltquad_px4.gnc.estimation.AcceleratedAltitudeKf`) on the barometer.
 North/east: a small per-axis KF (position, velocity, accel bias) on the accelerometer and GPS
 (what PX4's EKF2 does with GPS; the project has no horizontal estimator).
 """
@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from tiltquad_px4.dynamics import rotation_matrix
-from tiltquad_px4.estimation import (
+from tiltquad_px4.gnc.estimation import (
     AcceleratedAltitudeKf,
     ComplementaryGains,
     QuaternionAttitudeFilter,
 )
+from tiltquad_px4.model.dynamics import rotation_matrix
 
 
 class AxisFilter:

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 from tiltquad_px4.cli import add_vehicle_option
-from tiltquad_px4.control import WEIGHT_SETS, design_lqr, loop_margins
-from tiltquad_px4.linear import linearize
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
+from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.vehicle import load_vehicle
 
 
 def register(sub: Any) -> None:

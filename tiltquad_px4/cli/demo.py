@@ -27,7 +27,7 @@ def register(sub: Any) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from tiltquad_px4.sim_demo import run_demo, table_markdown
+    from tiltquad_px4.sim.demo import run_demo, table_markdown
 
     if args.seeds < 1:
         raise UserError(f"--seeds: must be >= 1, got {args.seeds}")

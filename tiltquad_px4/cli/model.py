@@ -10,8 +10,14 @@ from typing import Any
 import numpy as np
 
 from tiltquad_px4.cli import add_vehicle_option
-from tiltquad_px4.linear import BV_ROWS, EFFECTIVENESS_ROWS, LinearModel, hover_trim, linearize
-from tiltquad_px4.vehicle import Vehicle, load_vehicle, vehicle_to_toml
+from tiltquad_px4.model.linear import (
+    BV_ROWS,
+    EFFECTIVENESS_ROWS,
+    LinearModel,
+    hover_trim,
+    linearize,
+)
+from tiltquad_px4.model.vehicle import Vehicle, load_vehicle, vehicle_to_toml
 
 
 def register(sub: Any) -> None:

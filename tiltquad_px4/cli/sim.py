@@ -8,11 +8,11 @@ import sys
 from typing import Any
 
 from tiltquad_px4.cli import add_vehicle_option
-from tiltquad_px4.control import WEIGHT_SETS
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.scenarios import BUILTIN, load_scenario
-from tiltquad_px4.sim import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
-from tiltquad_px4.vehicle import load_vehicle
+from tiltquad_px4.gnc.control import WEIGHT_SETS
+from tiltquad_px4.model.vehicle import load_vehicle
+from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim.simulator import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
 
 
 def register(sub: Any) -> None:
@@ -84,7 +84,7 @@ def build_config(args: argparse.Namespace) -> SimConfig:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from tiltquad_px4.sim_run import run_to_folder
+    from tiltquad_px4.sim.run import run_to_folder
 
     vehicle = load_vehicle(args.vehicle)
     scenario = load_scenario(args.scenario)
@@ -92,7 +92,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     config.check()
     mixer = None
     if args.controller == "cascade":
-        from tiltquad_px4.sim_mixer import mixer_for
+        from tiltquad_px4.sim.mixer_loop import mixer_for
 
         mixer = mixer_for(args.vehicle, vehicle, args.mixer, args.aux_mixer)
     elif args.mixer or args.aux_mixer:

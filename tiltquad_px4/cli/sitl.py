@@ -148,7 +148,7 @@ def _output_map(args, vehicle):
 
 def cmd_bridge(args) -> int:
     from sitl_bridge import Bridge, BridgeConfig, Home, LockstepStall
-    from tiltquad_px4.vehicle import load_vehicle
+    from tiltquad_px4.model.vehicle import load_vehicle
 
     vehicle = load_vehicle(args.vehicle)
     record = None
@@ -228,7 +228,7 @@ def cmd_run(args) -> int:
     airframe = px4run.Airframe.read(args.airframe) if args.airframe else None
     maneuver = get_maneuver(args.maneuver)
     if airframe is None:               # its airframe is generated: a bad vehicle fails here
-        from tiltquad_px4.vehicle import load_vehicle
+        from tiltquad_px4.model.vehicle import load_vehicle
 
         load_vehicle(args.vehicle)
     if not 0 <= args.instance <= 9:

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.logs.model import FlightLog, Signal
+from tiltquad_px4.logs.flightlog import FlightLog, Signal
 
 __all__ = ["FlightLog", "Signal", "detect_format", "load_log"]
 

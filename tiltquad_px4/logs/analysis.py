@@ -1,7 +1,7 @@
-"""Analyses of a :class:`~tiltquad_px4.logs.model.FlightLog` into JSON-ready metrics.
+"""Analyses of a :class:`~tiltquad_px4.logs.flightlog.FlightLog` into JSON-ready metrics.
 
 Segmentation (armed, in air, flight modes), attitude and rate tracking and step responses
-(with the shared :mod:`tiltquad_px4.metrics`), actuator statistics, saturation, imbalance of
+(with the shared :mod:`tiltquad_px4.sim.metrics`), actuator statistics, saturation, imbalance of
 opposite motors, correlations with the axis commands and the actuators that carry each axis,
 and the vibration spectrum of the gyro and accelerometer.
 
@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4 import metrics as mt
-from tiltquad_px4.logs.model import FlightLog, Signal
+from tiltquad_px4.logs.flightlog import FlightLog, Signal
+from tiltquad_px4.sim import metrics as mt
 
 AXES = ("roll", "pitch", "yaw")
 RATE_AXES = ("p", "q", "r")
@@ -198,7 +198,7 @@ def output_limits(log: FlightLog, instance: int, channel: int) -> tuple[float, f
 
     if log.format == "mcap":
         try:
-            from tiltquad_px4.vehicle import load_vehicle
+            from tiltquad_px4.model.vehicle import load_vehicle
 
             v = load_vehicle("aliv3")
             idx = channel - 1

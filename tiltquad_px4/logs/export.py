@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.logs.model import FlightLog
+from tiltquad_px4.logs.flightlog import FlightLog
 
 #: MCAP metadata record name of an exported log's description
 EXPORT_METADATA = "tiltquad_px4.log_export"

@@ -2,7 +2,7 @@
 
 pyulog silently returns what it could read from a cut file; these checks walk the ULog
 message framing, look for timestamps going backwards and for regular topics that stop
-before the log does, and turn the findings into an :class:`~tiltquad_px4.logs.model.Integrity`.
+before the log does, and turn the findings into an :class:`~tiltquad_px4.logs.flightlog.Integrity`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tiltquad_px4.logs.model import Integrity, TopicInfo
+from tiltquad_px4.logs.flightlog import Integrity, TopicInfo
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 #: ULog message types (ULog file format spec)

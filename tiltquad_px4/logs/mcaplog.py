@@ -11,7 +11,7 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.logs.export import EXPORT_METADATA, LOG_PREFIX, field_name
-from tiltquad_px4.logs.model import TILTQUAD_OUTPUT_NAMES, FlightLog, OutputChannel, TopicInfo
+from tiltquad_px4.logs.flightlog import TILTQUAD_OUTPUT_NAMES, FlightLog, OutputChannel, TopicInfo
 from tiltquad_px4.recording import SCHEMA_PREFIX, read_recording
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.logs.analysis import AXES, Analysis, analyse
-from tiltquad_px4.logs.model import FlightLog
+from tiltquad_px4.logs.flightlog import FlightLog
 
 _CSS = """
 body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:1.2em auto;max-width:72em;
@@ -324,7 +324,7 @@ def report_one(path: Path, out_dir: Path, plots: bool = True, tiltquad: bool | N
 
 def apply_naming(log: FlightLog, tiltquad: bool) -> None:
     """Force (or drop) the tilt-quad output names."""
-    from tiltquad_px4.logs.model import TILTQUAD_OUTPUT_NAMES
+    from tiltquad_px4.logs.flightlog import TILTQUAD_OUTPUT_NAMES
 
     log.tiltquad = tiltquad
     if "outputs" not in log.signals:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.logs.model import (
+from tiltquad_px4.logs.flightlog import (
     TILTQUAD_OUTPUT_NAMES,
     FlightLog,
     OutputChannel,

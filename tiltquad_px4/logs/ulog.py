@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.logs.integrity import ULOG_MAGIC, check_times, scan_ulog, topic_inventory
-from tiltquad_px4.logs.model import (
+from tiltquad_px4.logs.flightlog import (
     TILTQUAD_OUTPUT_NAMES,
     FlightLog,
     OutputChannel,
     euler_from_quaternion,
 )
+from tiltquad_px4.logs.integrity import ULOG_MAGIC, check_times, scan_ulog, topic_inventory
 
 #: topics the analyses use (only these are decoded for a report)
 TOPICS = (

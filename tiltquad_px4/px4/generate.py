@@ -2,7 +2,7 @@
 modern control-allocation airframes and a QGroundControl parameter file).
 
 Every file starts with comments that say how it was made: the vehicle file and its SHA-256,
-the method (pseudo-inverse and normalisation, see :mod:`tiltquad_px4.allocation`), the
+the method (pseudo-inverse and normalisation, see :mod:`tiltquad_px4.model.allocation`), the
 unrounded numbers and, for the modern files, what PX4's Custom effectiveness cannot express.
 The output is deterministic (no dates, numbers cleaned of round-off noise), so it can be
 regenerated and compared byte for byte.
@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tiltquad_px4.allocation import (
+from tiltquad_px4.errors import UserError
+from tiltquad_px4.model.allocation import (
     AXES,
     AXIS_ROWS,
     Allocation,
@@ -35,9 +36,8 @@ from tiltquad_px4.allocation import (
     relative_thrust,
     thrust_model_factor,
 )
-from tiltquad_px4.errors import UserError
+from tiltquad_px4.model.vehicle import Vehicle, builtin_vehicles, load_vehicle
 from tiltquad_px4.px4.mixer_file import parse_mixer_text
-from tiltquad_px4.vehicle import Vehicle, builtin_vehicles, load_vehicle
 
 LAYOUTS = ("main4+aux4", "main8")
 PX4_TARGETS = ("legacy", "modern", "both")
@@ -195,7 +195,7 @@ def _source_lines(src: VehicleSource, command: str) -> list[str]:
 def _method_lines(a: Allocation) -> list[str]:
     cols = ", ".join(a.actuator_names)
     out = [
-        "Method (tiltquad_px4/allocation.py):",
+        "Method (tiltquad_px4/model/allocation.py):",
         "  1. Effectiveness at hover: the vehicle model linearised at its hover trim",
         "     (thesis eqs. 2.4.1, 2.5.14, 2.8.6, 2.8.12 with eq. 2.8.15 corrected), per PX4",
         "     actuator unit: motors 0..1 over [PWM_MIN, PWM_MAX] (us per unit = max - min),",

@@ -17,9 +17,9 @@ from typing import Any
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.recording import Channel, Field, Recorder, read_recording
-from tiltquad_px4.scenarios import Scenario
-from tiltquad_px4.sim import SimConfig, Simulation
-from tiltquad_px4.sim_metrics import run_metrics
+from tiltquad_px4.sim.run_metrics import run_metrics
+from tiltquad_px4.sim.scenarios import Scenario
+from tiltquad_px4.sim.simulator import SimConfig, Simulation
 
 _EST_FIELDS = {**{k: Field("number", "rad") for k in ("roll", "pitch", "yaw")},
                "z": Field("number", "m (NED)"), "vz": Field("number", "m/s (NED)"),
@@ -84,7 +84,7 @@ def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: i
     metrics = run_metrics(data, scenario, info)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     if plots:
-        from tiltquad_px4.sim_plots import plot_run
+        from tiltquad_px4.sim.plots import plot_run
 
         plot_run(data, out, scenario.name)
     return metrics

@@ -14,7 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tiltquad_px4.dynamics import euler_from_quaternion, quaternion_from_euler, rotation_matrix
+from tiltquad_px4.model.dynamics import (
+    euler_from_quaternion,
+    quaternion_from_euler,
+    rotation_matrix,
+)
 
 #: eq. 4.4.14
 Q_EKF = (0.02, 0.02, 5.0)

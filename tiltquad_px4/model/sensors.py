@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.dynamics import ned_to_body
+from tiltquad_px4.model.dynamics import ned_to_body
 
 #: ISA barometric formula constants of eq. 2.6.6
 BARO_SCALE_HEIGHT_M = 44330.0

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from tiltquad_px4.vehicle import Motor, Propeller, Servo
+from tiltquad_px4.model.vehicle import Motor, Propeller, Servo
 
 # packed motor row: pwm_min, pwm_max, pwm_zero, dead_zone, gain, tau, resolution
 M_MIN, M_MAX, M_ZERO, M_DEAD, M_GAIN, M_TAU, M_RES = range(7)

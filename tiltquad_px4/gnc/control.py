@@ -1,6 +1,6 @@
 """Controllers: LQR on the thesis' sub-states (sections 4.1-4.3, 4.5) and a PX4-style cascade.
 
-State order (``tiltquad_px4.linear``): x = [p, q, r, vx, vy, vz, roll, pitch, yaw, x, y, z]
+State order (``tiltquad_px4.model.linear``): x = [p, q, r, vx, vy, vz, roll, pitch, yaw, x, y, z]
 (body rates, NED velocity, Euler angles, NED position).  The thesis splits the regulator into
 three LQRs on sub-states (attitude [p, q, r, roll, pitch, yaw], altitude [vz, z], position
 [vx, vy, x, y]), each acting on all 8 PWM deviations from trim; the simulator adds their

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tiltquad_px4.actuators import motor_pwm_for_speed, servo_pwm_for_angle
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.linear import _require_thesis_layout
-from tiltquad_px4.vehicle import Vehicle
+from tiltquad_px4.model.actuators import motor_pwm_for_speed, servo_pwm_for_angle
+from tiltquad_px4.model.linear import _require_thesis_layout
+from tiltquad_px4.model.vehicle import Vehicle
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ import numpy as np
 from numba import config as numba_config
 from numba import get_thread_id, njit, prange
 
-from tiltquad_px4.actuators import (
+from tiltquad_px4.model.actuators import (
     M_TAU,
     S_RATE,
     S_TAU,
@@ -29,7 +29,7 @@ from tiltquad_px4.actuators import (
     servo_hold,
     servo_row,
 )
-from tiltquad_px4.vehicle import Vehicle
+from tiltquad_px4.model.vehicle import Vehicle
 
 TILT_NONE, TILT_THESIS, TILT_GIMBAL = 0, 1, 2
 _TILT_CODE = {"none": TILT_NONE, "thesis": TILT_THESIS, "gimbal": TILT_GIMBAL}
@@ -455,7 +455,7 @@ class Plant:
         speeds = None
         servo_pwm = None
         if at_trim:
-            from tiltquad_px4.linear import hover_trim  # local: linear builds on dynamics
+            from tiltquad_px4.model.linear import hover_trim  # local: linear builds on dynamics
 
             t = hover_trim(self.vehicle)
             speeds = t.omega

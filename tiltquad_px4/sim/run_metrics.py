@@ -1,8 +1,8 @@
 """metrics.json of a simulator run, computed from its recording with the shared metric functions.
 
 Angles are reported in degrees, positions in metres, velocities in m/s.  Step records use
-:func:`tiltquad_px4.metrics.step_response` (rise 10-90 %, settling 2 %, overshoot, steady-state
-error) on the recorded truth; estimation errors use :func:`tiltquad_px4.metrics.error_stats` on
+:func:`tiltquad_px4.sim.metrics.step_response` (rise 10-90 %, settling 2 %, overshoot, steady-state
+error) on the recorded truth; estimation errors use :func:`tiltquad_px4.sim.metrics.error_stats` on
 the recorded estimate minus the recorded truth at the estimate's times.
 """
 
@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.metrics import error_stats, resample, step_response, wrap_angle
-from tiltquad_px4.scenarios import ANGLE_SIGNALS, Scenario
+from tiltquad_px4.sim.metrics import error_stats, resample, step_response, wrap_angle
+from tiltquad_px4.sim.scenarios import ANGLE_SIGNALS, Scenario
 
 #: estimate channels of the two estimator families (the in-loop one is also /estimate/state)
 ESTIMATE_TOPICS = {"thesis": "/estimate/thesis", "improved": "/estimate/improved",

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tiltquad_px4.control import (
+from tiltquad_px4.errors import UserError
+from tiltquad_px4.gnc.control import (
     TUNED,
     CascadeController,
     CascadeGains,
@@ -30,18 +31,17 @@ from tiltquad_px4.control import (
     LqrWeights,
     design_lqr,
 )
-from tiltquad_px4.dynamics import Plant, euler_from_quaternion, quaternion_from_euler
-from tiltquad_px4.errors import UserError
-from tiltquad_px4.estimation import (
+from tiltquad_px4.gnc.estimation import (
     AcceleratedAltitudeKf,
     QuaternionAttitudeFilter,
     ThesisAltitudeKf,
     ThesisAttitudeEkf,
 )
-from tiltquad_px4.linear import linearize
-from tiltquad_px4.model_aided import ModelAidedAltitudeKf, ModelAidedNoise, ThrustModel
-from tiltquad_px4.scenarios import Scenario
-from tiltquad_px4.sensors import Gps, SensorSuite, _cross
+from tiltquad_px4.gnc.model_aided import ModelAidedAltitudeKf, ModelAidedNoise, ThrustModel
+from tiltquad_px4.model.dynamics import Plant, euler_from_quaternion, quaternion_from_euler
+from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.sensors import Gps, SensorSuite, _cross
+from tiltquad_px4.sim.scenarios import Scenario
 
 CONTROLLERS = ("lqr", "cascade")
 #: in the loop: improved (quaternion filter + model-aided altitude KF), accel-aided (quaternion

@@ -24,8 +24,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.linear import linearize
-from tiltquad_px4.vehicle import Vehicle
+from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.vehicle import Vehicle
 
 AXES = ("roll", "pitch", "yaw", "thrust")
 AXIS_ROWS = ("Mx", "My", "Mz", "T")

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from tiltquad_px4.actuators import (
+from tiltquad_px4.gnc.estimation import VerticalEstimate
+from tiltquad_px4.model.actuators import (
     M_TAU,
     S_RATE,
     S_TAU,
@@ -27,8 +28,7 @@ from tiltquad_px4.actuators import (
     servo_angle_target,
     servo_hold,
 )
-from tiltquad_px4.dynamics import R_KT, PlantArrays, _thrust_direction
-from tiltquad_px4.estimation import VerticalEstimate
+from tiltquad_px4.model.dynamics import R_KT, PlantArrays, _thrust_direction
 
 N_STATE = 4
 

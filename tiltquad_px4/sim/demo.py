@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.scenarios import BUILTIN, load_scenario
-from tiltquad_px4.sim import SimConfig
+from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim.simulator import SimConfig
 
 #: thesis table 4.2 (attitude EKF error; the "RMSE [deg^2]" column read as printed)
 TABLE_4_2 = {"roll": {"rmse": 0.114, "mean": 0.242, "max": 0.551},
@@ -55,13 +55,13 @@ def _init_worker(vehicle: Any, lin: Any, mixer_files: tuple[str | None, str | No
 
 
 def _run_job(job: Job) -> tuple[Job, dict, float]:
-    from tiltquad_px4.sim_run import run_to_folder
+    from tiltquad_px4.sim.run import run_to_folder
 
     t0 = time.perf_counter()
     v = _STATE["vehicle"]
     mixer = None
     if job.controller == "cascade":
-        from tiltquad_px4.sim_mixer import mixer_for
+        from tiltquad_px4.sim.mixer_loop import mixer_for
 
         main, aux = _STATE["mixer_files"]
         mixer = mixer_for(_STATE["spec"], v, main, aux)
@@ -78,8 +78,8 @@ def _say(msg: str) -> None:
 def run_demo(out_dir: str | Path = "tiltquad-demo", vehicle_spec: str = "aliv3",
              seeds: int = 10, jobs: int = 2) -> dict:
     """Run everything and write the folder; returns the summary dict (summary.json)."""
-    from tiltquad_px4.linear import linearize
-    from tiltquad_px4.vehicle import load_vehicle
+    from tiltquad_px4.model.linear import linearize
+    from tiltquad_px4.model.vehicle import load_vehicle
 
     t_start = time.perf_counter()
     out = Path(out_dir)

@@ -14,16 +14,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from tiltquad_px4.actuators import motor_pwm_for_speed, servo_pwm_for_angle
-from tiltquad_px4.dynamics import (
+from tiltquad_px4.errors import UserError
+from tiltquad_px4.model.actuators import motor_pwm_for_speed, servo_pwm_for_angle
+from tiltquad_px4.model.dynamics import (
     PlantArrays,
     euler_rate_matrix,
     forces_moments,
     rotation_from_euler,
     thrust_directions,
 )
-from tiltquad_px4.errors import UserError
-from tiltquad_px4.vehicle import Vehicle
+from tiltquad_px4.model.vehicle import Vehicle
 
 STATE_NAMES = ["p", "q", "r", "vx", "vy", "vz", "roll", "pitch", "yaw", "x", "y", "z"]
 BV_ROWS = ["p'", "q'", "r'", "u'", "v'", "w'"]
