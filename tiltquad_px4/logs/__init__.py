@@ -11,8 +11,6 @@ from tiltquad_px4.logs.flightlog import FlightLog, Signal
 
 __all__ = ["FlightLog", "Signal", "detect_format", "load_log"]
 
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-
 
 def detect_format(path: Path) -> str:
     """``"ulog"``, ``"tlog"`` or ``"mcap"`` from the file's first bytes.
@@ -24,6 +22,7 @@ def detect_format(path: Path) -> str:
     """
     from tiltquad_px4.logs.integrity import ULOG_MAGIC
     from tiltquad_px4.logs.tlog import looks_like_tlog
+    from tiltquad_px4.recording.reader import MCAP_MAGIC
 
     path = Path(path)
     if path.is_dir():
@@ -37,7 +36,7 @@ def detect_format(path: Path) -> str:
         raise UserError(f"{path}: empty file, not a flight log")
     if head.startswith(ULOG_MAGIC):
         return "ulog"
-    if head.startswith(_MCAP_MAGIC):
+    if head.startswith(MCAP_MAGIC):
         return "mcap"
     if looks_like_tlog(head):
         return "tlog"
