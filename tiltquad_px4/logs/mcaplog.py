@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,11 @@ import numpy as np
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.logs.export import EXPORT_METADATA, LOG_PREFIX, field_name
 from tiltquad_px4.logs.flightlog import TILTQUAD_OUTPUT_NAMES, FlightLog, OutputChannel, TopicInfo
-from tiltquad_px4.recording import SCHEMA_PREFIX, read_recording
+from tiltquad_px4.recording import SCHEMA_PREFIX, Recording, read_recording
+
+__all__ = ["read_mcap"]
+
+RPY = ("roll", "pitch", "yaw")
 
 
 def read_mcap(path: Path) -> FlightLog:
@@ -25,18 +30,39 @@ def read_mcap(path: Path) -> FlightLog:
     if EXPORT_METADATA in rec.all_metadata:
         return _from_export(rec, log)
     ours = bool(rec.metadata) or any(s.startswith(SCHEMA_PREFIX) for s in rec.schemas.values())
+    origin = _inventory(log, rec, ours)
+    _describe(log, rec, ours)
+    _check_integrity(log, rec, origin)
+    ch = _Channels(rec, origin)
+    for build in _SIGNAL_BUILDERS:
+        build(log, ch)
+    return log
+
+
+def _inventory(log: FlightLog, rec: Recording, ours: bool) -> float:
+    """Duration and topic inventory; returns the time origin, s (0 for our recordings, whose
+    time is the simulated time, else the first message)."""
     inv = rec.inventory
-    if inv:
-        t_first = min(v[1] for v in inv.values()) / 1e9
-        t_last = max(v[2] for v in inv.values()) / 1e9
-    else:
-        t_first = t_last = math.nan
-    origin = 0.0 if ours else (t_first if math.isfinite(t_first) else 0.0)
+    t_first = min(v[1] for v in inv.values()) / 1e9
+    t_last = max(v[2] for v in inv.values()) / 1e9
+    origin = 0.0 if ours else t_first
     log.start_time_us = int(round(origin * 1e6))
     log.duration_s = t_last - origin
-    log.topics = [TopicInfo(k, v[0], (v[0] - 1) / ((v[2] - v[1]) / 1e9) if v[2] > v[1]
-                            else math.nan, v[1] / 1e9 - origin, v[2] / 1e9 - origin)
-                  for k, v in sorted(inv.items())]
+    log.topics = _topic_infos(inv, -origin)
+    return origin
+
+
+def _topic_infos(inv: dict[str, list], offset_s: float) -> list[TopicInfo]:
+    """Inventory entries ``[count, first ns, last ns, encoding]`` as topics, times shifted by
+    ``offset_s``."""
+    return [TopicInfo(k, v[0], (v[0] - 1) / ((v[2] - v[1]) / 1e9) if v[2] > v[1]
+                      else math.nan, v[1] / 1e9 + offset_s, v[2] / 1e9 + offset_s)
+            for k, v in sorted(inv.items())]
+
+
+def _describe(log: FlightLog, rec: Recording, ours: bool) -> None:
+    """Software, airframe and vehicle type from the recorder's metadata (or the encodings of
+    a foreign MCAP)."""
     if ours:
         meta = rec.metadata
         log.software = f"tiltquad-px4 recording (format {meta.get('format_version', '?')})"
@@ -46,9 +72,13 @@ def read_mcap(path: Path) -> FlightLog:
         log.vehicle_type = "tilt-quad" if vehicle.lower().startswith("aliv3") or not vehicle \
             else vehicle
     else:
-        encodings = sorted({v[3] for v in inv.values()})
+        encodings = sorted({v[3] for v in rec.inventory.values()})
         log.software = "MCAP (not a tiltquad-px4 recording; encodings " + \
             (", ".join(encodings) if encodings else "none") + ")"
+
+
+def _check_integrity(log: FlightLog, rec: Recording, origin: float) -> None:
+    """The reader's problems: unfinished file (truncated), damaged chunk (corrupt), notes."""
     for p in rec.problems:
         if "not closed" in p:
             log.integrity.flag(f"{p}; good data ends at {rec.end_time_s - origin:.3f} s",
@@ -58,76 +88,108 @@ def read_mcap(path: Path) -> FlightLog:
         else:
             log.integrity.notes.append(p)
 
-    def t(topic: str) -> np.ndarray:
-        return rec[topic]["t"] - origin
 
-    def pick(topic: str, fields: tuple[str, ...]) -> np.ndarray:
-        d = rec[topic]
+class _Channels:
+    """A recording's channels with times from the log's origin."""
+
+    def __init__(self, rec: Recording, origin: float) -> None:
+        self.rec = rec
+        self.origin = origin
+
+    def __contains__(self, topic: str) -> bool:
+        return topic in self.rec
+
+    def t(self, topic: str) -> np.ndarray:
+        return self.rec[topic]["t"] - self.origin
+
+    def pick(self, topic: str, fields: tuple[str, ...]) -> np.ndarray:
+        """The named fields as float columns (NaN for a field the channel lacks)."""
+        d = self.rec[topic]
         n = d["t"].size
         return np.column_stack([d[f].astype(float) if f in d else np.full(n, np.nan)
                                 for f in fields])
 
-    est = "/estimate/state" if "/estimate/state" in rec else (
-        "/truth/state" if "/truth/state" in rec else None)
+
+def _states(log: FlightLog, ch: _Channels) -> None:
+    """Attitude, rates and position from /estimate/state (else /truth/state); the truth."""
+    est = "/estimate/state" if "/estimate/state" in ch else (
+        "/truth/state" if "/truth/state" in ch else None)
     if est is not None:
-        log.add("attitude", t(est), pick(est, ("roll", "pitch", "yaw")),
-                ("roll", "pitch", "yaw"), "rad", f"{est} roll/pitch/yaw")
-        log.add("rates", t(est), pick(est, ("p", "q", "r")), ("p", "q", "r"), "rad/s",
+        log.add("attitude", ch.t(est), ch.pick(est, RPY), RPY, "rad", f"{est} roll/pitch/yaw")
+        log.add("rates", ch.t(est), ch.pick(est, ("p", "q", "r")), ("p", "q", "r"), "rad/s",
                 f"{est} p/q/r")
-        log.add("position", t(est), pick(est, ("x", "y", "z")), ("x", "y", "z"), "m",
+        log.add("position", ch.t(est), ch.pick(est, ("x", "y", "z")), ("x", "y", "z"), "m",
                 f"{est} x/y/z")
-    if "/truth/state" in rec:
-        log.add("truth_attitude", t("/truth/state"), pick("/truth/state", ("roll", "pitch",
-                                                                            "yaw")),
-                ("roll", "pitch", "yaw"), "rad", "/truth/state roll/pitch/yaw")
-        log.add("truth_position", t("/truth/state"), pick("/truth/state", ("x", "y", "z")),
-                ("x", "y", "z"), "m", "/truth/state x/y/z")
-    if "/reference" in rec:
-        log.add("attitude_setpoint", t("/reference"), pick("/reference", ("roll", "pitch",
-                                                                           "yaw")),
-                ("roll", "pitch", "yaw"), "rad", "/reference roll/pitch/yaw")
-    if "/actuators/pwm" in rec:
-        d = rec["/actuators/pwm"]
-        n = d["t"].size
-        m = d.get("motor_us", np.zeros((n, 0)))
-        s = d.get("servo_us", np.zeros((n, 0)))
-        m = m.reshape(n, -1) if m.size else np.zeros((n, 0))
-        s = s.reshape(n, -1) if s.size else np.zeros((n, 0))
-        vals = np.column_stack([m, s])
-        if m.shape[1] == 4 and s.shape[1] == 4:
-            names = list(TILTQUAD_OUTPUT_NAMES)
-            log.tiltquad = True
-        else:
-            names = [f"motor{i + 1}" for i in range(m.shape[1])] + \
-                    [f"servo{i + 1}" for i in range(s.shape[1])]
-        log.outputs = [OutputChannel(i, nm, 0, i + 1) for i, nm in enumerate(names)]
-        log.add("outputs", t("/actuators/pwm"), vals, tuple(names), "us",
-                "/actuators/pwm motor_us, servo_us")
-    if "/sensors/imu" in rec:
-        d = rec["/sensors/imu"]
-        if "gyro" in d:
-            log.add("gyro", t("/sensors/imu"), d["gyro"], ("x", "y", "z"), "rad/s",
-                    "/sensors/imu gyro")
-        if "accel" in d:
-            log.add("accel", t("/sensors/imu"), d["accel"], ("x", "y", "z"), "m/s^2",
-                    "/sensors/imu accel")
-    if "/bridge/lockstep" in rec:
-        d = rec["/bridge/lockstep"]
+    tr = "/truth/state"
+    if tr in ch:
+        log.add("truth_attitude", ch.t(tr), ch.pick(tr, RPY), RPY, "rad",
+                "/truth/state roll/pitch/yaw")
+        log.add("truth_position", ch.t(tr), ch.pick(tr, ("x", "y", "z")), ("x", "y", "z"), "m",
+                "/truth/state x/y/z")
+
+
+def _reference(log: FlightLog, ch: _Channels) -> None:
+    """The attitude setpoint from /reference."""
+    if "/reference" in ch:
+        log.add("attitude_setpoint", ch.t("/reference"), ch.pick("/reference", RPY), RPY,
+                "rad", "/reference roll/pitch/yaw")
+
+
+def _pwm(log: FlightLog, ch: _Channels) -> None:
+    """Outputs from /actuators/pwm: motors then servos (the tilt-quad's names for 4 + 4)."""
+    if "/actuators/pwm" not in ch:
+        return
+    d = ch.rec["/actuators/pwm"]
+    n = d["t"].size
+    m = d.get("motor_us", np.zeros((n, 0)))
+    s = d.get("servo_us", np.zeros((n, 0)))
+    m = m.reshape(n, -1) if m.size else np.zeros((n, 0))
+    s = s.reshape(n, -1) if s.size else np.zeros((n, 0))
+    if m.shape[1] == 4 and s.shape[1] == 4:
+        names = list(TILTQUAD_OUTPUT_NAMES)
+        log.tiltquad = True
+    else:
+        names = [f"motor{i + 1}" for i in range(m.shape[1])] + \
+                [f"servo{i + 1}" for i in range(s.shape[1])]
+    log.outputs = [OutputChannel(i, nm, 0, i + 1) for i, nm in enumerate(names)]
+    log.add("outputs", ch.t("/actuators/pwm"), np.column_stack([m, s]), tuple(names), "us",
+            "/actuators/pwm motor_us, servo_us")
+
+
+def _imu(log: FlightLog, ch: _Channels) -> None:
+    """Gyro and accelerometer from /sensors/imu."""
+    if "/sensors/imu" not in ch:
+        return
+    d = ch.rec["/sensors/imu"]
+    if "gyro" in d:
+        log.add("gyro", ch.t("/sensors/imu"), d["gyro"], ("x", "y", "z"), "rad/s",
+                "/sensors/imu gyro")
+    if "accel" in d:
+        log.add("accel", ch.t("/sensors/imu"), d["accel"], ("x", "y", "z"), "m/s^2",
+                "/sensors/imu accel")
+
+
+def _bridge(log: FlightLog, ch: _Channels) -> None:
+    """The HIL/SITL bridge's lockstep bookkeeping and PX4's HIL_ACTUATOR_CONTROLS."""
+    if "/bridge/lockstep" in ch:
+        d = ch.rec["/bridge/lockstep"]
         cols = tuple(c for c in ("step", "sim_time_us", "wall_wait_s", "replies") if c in d)
         if cols:
-            log.add("lockstep", t("/bridge/lockstep"),
+            log.add("lockstep", ch.t("/bridge/lockstep"),
                     np.column_stack([d[c].astype(float) for c in cols]), cols, "",
                     "/bridge/lockstep")
-    if "/px4/actuator_controls" in rec and "controls" in rec["/px4/actuator_controls"]:
-        d = rec["/px4/actuator_controls"]
-        c = d["controls"]
-        log.add("hil_controls", t("/px4/actuator_controls"), c,
+    if "/px4/actuator_controls" in ch and "controls" in ch.rec["/px4/actuator_controls"]:
+        c = ch.rec["/px4/actuator_controls"]["controls"]
+        log.add("hil_controls", ch.t("/px4/actuator_controls"), c,
                 tuple(f"controls[{i}]" for i in range(c.shape[1])), "normalised",
                 "/px4/actuator_controls controls")
-    return log
 
 
-def _from_export(rec, log: FlightLog) -> FlightLog:
+_SIGNAL_BUILDERS: tuple[Callable[[FlightLog, _Channels], None], ...] = (
+    _states, _reference, _pwm, _imu, _bridge)
+
+
+def _from_export(rec: Recording, log: FlightLog) -> FlightLog:
     """Rebuild a log exported by ``log export --to mcap`` from its ``/log/*`` channels."""
     meta = rec.all_metadata[EXPORT_METADATA]
     offset = float(meta.get("time_offset_s", "0"))
@@ -150,9 +212,7 @@ def _from_export(rec, log: FlightLog) -> FlightLog:
     for p in rec.problems:
         if "not closed" in p:
             log.integrity.flag(p, t_s=rec.end_time_s + offset, truncated=True)
-    log.topics = [TopicInfo(k, v[0], (v[0] - 1) / ((v[2] - v[1]) / 1e9) if v[2] > v[1]
-                            else math.nan, v[1] / 1e9 + offset, v[2] / 1e9 + offset)
-                  for k, v in sorted(rec.inventory.items())]
+    log.topics = _topic_infos(rec.inventory, offset)
     for topic, d in rec.items():
         if not topic.startswith(LOG_PREFIX):
             continue
