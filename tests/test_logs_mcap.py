@@ -27,7 +27,7 @@ def ulog(shared_dir):
 
 def test_ulog_and_our_mcap_give_the_same_metrics(tmp_path, ulog):
     log, an = ulog
-    (a, b), = an.window                       # one armed interval in this log
+    (a, b), = an.window.intervals             # one armed interval in this log
 
     def inside(t):
         return (t >= a) & (t <= b)
@@ -50,8 +50,8 @@ def test_ulog_and_our_mcap_give_the_same_metrics(tmp_path, ulog):
                 rec.write("/actuators/pwm", t + SHIFT, {"motor_us": v[:4], "servo_us": []})
     mlog = load_log(path)
     assert mlog.format == "mcap" and mlog.integrity.ok
-    mm = analyse(mlog).metrics
-    mu = an.metrics
+    mm = analyse(mlog).to_dict()
+    mu = an.to_dict()
     assert mm["window"]["kind"] == "all"
     for ax in ("roll", "pitch", "yaw"):
         for k in ("rmse_deg", "max_abs_error_deg", "mean_abs_error_deg", "lag_s", "samples"):
@@ -117,13 +117,13 @@ def test_export_to_mcap_round_trip(tmp_path, shared_dir, ulog, capsys):
     assert counts[ch.id] == len(u.get_dataset("vehicle_attitude").data["timestamp"])
     # the exported file reports like the original
     _, an = ulog
-    m2 = analyse(load_log(dst)).metrics
+    m2 = analyse(load_log(dst)).to_dict()
     for ax in ("roll", "pitch", "yaw"):
         assert m2["attitude"][ax]["rmse_deg"] == pytest.approx(
-            an.metrics["attitude"][ax]["rmse_deg"], rel=1e-9)
+            an.to_dict()["attitude"][ax]["rmse_deg"], rel=1e-9)
     assert [a["mean_us"] for a in m2["actuators"]] == pytest.approx(
-        [a["mean_us"] for a in an.metrics["actuators"]], rel=1e-12)
-    assert m2["duration_s"] == pytest.approx(an.metrics["duration_s"])
+        [a["mean_us"] for a in an.to_dict()["actuators"]], rel=1e-12)
+    assert m2["duration_s"] == pytest.approx(an.to_dict()["duration_s"])
 
 
 def test_export_to_csv(tmp_path, shared_dir, ulog):
@@ -151,7 +151,7 @@ def test_estimation_error_and_lockstep_of_a_bridge_style_recording(tmp_path):
             rec.write("/bridge/lockstep", t, {"step": i + 1, "sim_time_us": int(t * 1e6),
                                               "wall_wait_s": 0.001 * (i % 3),
                                               "replies": max(i - 249, 0)})  # count so far
-    m = analyse(load_log(path)).metrics
+    m = analyse(load_log(path)).to_dict()
     est = m["estimation"]
     assert est["roll"]["rmse_deg"] == pytest.approx(math.degrees(0.01), rel=1e-6)
     # 3.1 vs -3.1 rad are 0.083 rad apart across the wrap, not 6.2
@@ -178,7 +178,7 @@ def test_position_estimate_error_is_measured_from_the_aligned_origins(tmp_path):
                                               roll=0.0, pitch=0.0, yaw=0.0))
             rec.write("/estimate/state", t, dict(zip(("x", "y", "z"), est.tolist()),
                                                  roll=0.0, pitch=0.0, yaw=0.0))
-    m = analyse(load_log(path)).metrics
+    m = analyse(load_log(path)).to_dict()
     pos = m["position_estimation"]
     for k, ax in enumerate("xyz"):
         assert pos[ax]["offset_m"] == pytest.approx(offset[k], abs=1e-9)
@@ -189,7 +189,7 @@ def test_position_estimate_error_is_measured_from_the_aligned_origins(tmp_path):
     alone = tmp_path / "truth.mcap"
     with Recorder(alone) as rec:
         rec.write("/truth/state", 0.0, {"x": 0.0, "y": 0.0, "z": 0.0})
-    assert analyse(load_log(alone)).metrics["position_estimation"] == {}
+    assert analyse(load_log(alone)).to_dict()["position_estimation"] == {}
 
 
 def test_log_report_of_a_simulator_run_matches_its_own_metrics(tmp_path):
@@ -222,7 +222,7 @@ def test_vibration_spectrum_of_a_known_sine(tmp_path):
             t = i / 250.0
             rec.write("/sensors/imu", t, {"gyro": [0.2 * math.sin(2 * math.pi * 25 * t), 0, 0],
                                           "accel": [0, 0, -9.81]})
-    vib = analyse(load_log(path)).metrics["vibration"]["gyro"]
+    vib = analyse(load_log(path)).to_dict()["vibration"]["gyro"]
     assert vib["sample_rate_hz"] == pytest.approx(250.0)
     assert vib["axes"]["x"]["peak_hz"] == pytest.approx(25.0, abs=0.5)
     assert vib["axes"]["x"]["rms"] == pytest.approx(0.2 / math.sqrt(2), rel=0.03)
@@ -246,7 +246,7 @@ def test_saturation_imbalance_and_axis_actuators(tmp_path):
                 "motor_us": [m1, 1650.0, m1 - 50.0, 1650.0],
                 "servo_us": [1500 + 200 * p, 1500.0 + rng.normal(0, 1), 1500.0,
                              1500 - 150 * r]})
-    m = analyse(load_log(path)).metrics
+    m = analyse(load_log(path)).to_dict()
     acts = {a["name"]: a for a in m["actuators"]}
     assert acts["motor1"]["upper_fraction"] == pytest.approx(0.25)
     assert acts["motor1"]["saturation_fraction"] == pytest.approx(0.25)

@@ -54,7 +54,7 @@ def test_pwm_mean_and_max_of_a_channel_match_pyulog(big):
     ao = u.get_dataset("actuator_outputs", 0).data
     armed = _armed_mask(u, ao["timestamp"])
     v = ao["output[2]"][armed].astype(float)          # float32 in the log
-    m = analyse(log).metrics
+    m = analyse(log).to_dict()
     a = m["actuators"][2]
     assert a["index"] == 2 and a["name"] == "out3" and a["channel"] == 3
     assert a["mean_us"] == pytest.approx(float(np.mean(v)), rel=1e-9)
@@ -80,7 +80,7 @@ def test_roll_rmse_by_hand_matches(big):
     keep = (k >= 0) & _armed_mask(u, t) & (t <= sp["timestamp"][-1])
     err = roll_sp_all[k[keep]] - roll[keep]
     rmse = math.degrees(math.sqrt(np.mean(err ** 2)))
-    m = analyse(log).metrics["attitude"]["roll"]
+    m = analyse(log).to_dict()["attitude"]["roll"]
     assert m["samples"] == int(keep.sum())
     assert m["rmse_deg"] == pytest.approx(rmse, rel=1e-9)
     assert m["max_abs_error_deg"] == pytest.approx(math.degrees(np.max(np.abs(err))), rel=1e-9)
@@ -121,7 +121,7 @@ def test_actuator_outputs_every_instance(logs_dir):
 def test_segmentation_arming_and_modes(big):
     u, log = big
     st = u.get_dataset("vehicle_status").data
-    seg = analyse(log).metrics["segments"]
+    seg = analyse(log).to_dict()["segments"]
     armed_from = (st["timestamp"][np.argmax(st["arming_state"] == 2)] - u.start_timestamp) / 1e6
     assert seg["armed"][0][0] == pytest.approx(armed_from)
     names = [md["mode"] for md in seg["modes"]]
@@ -162,7 +162,7 @@ def test_tlog_against_pymavlink(logs_dir):
     k = np.searchsorted(hb_t, st, side="right") - 1
     armed = (k >= 0) & hb_a[np.maximum(k, 0)]
     v = np.array([s[1] for s in s1], dtype=float)[armed]
-    a = [x for x in analyse(log).metrics["actuators"] if x["channel"] == 3][0]
+    a = [x for x in analyse(log).to_dict()["actuators"] if x["channel"] == 3][0]
     assert a["mean_us"] == pytest.approx(v.mean(), rel=1e-9)
     assert a["max_us"] == pytest.approx(v.max(), rel=1e-9)
     assert a["limits_us"] == [1000.0, 2000.0] or a["limits_source"] != "SERVO3_MIN/MAX"

@@ -137,7 +137,7 @@ def test_strict_makes_missing_topics_an_error(shared_dir, tmp_path, capsys):
 
 
 def test_generated_airframe_parameters_are_recognised():
-    from tiltquad_px4.logs.ulog import is_tiltquad_airframe
+    from tiltquad_px4.logs.outputs import is_tiltquad_airframe
 
     assert is_tiltquad_airframe({"SYS_AUTOSTART": 14100})
     assert is_tiltquad_airframe({"CA_AIRFRAME": 9, "CA_ROTOR_COUNT": 4, "CA_SV_CS_COUNT": 4})

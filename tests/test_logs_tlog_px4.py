@@ -70,7 +70,7 @@ def test_px4_tlog_is_read_with_tiltquad_names(px4_tlog):
 
 def test_px4_tlog_metrics_against_the_written_values(px4_tlog):
     path, truth = px4_tlog
-    m = analyse(load_log(path)).metrics
+    m = analyse(load_log(path)).to_dict()
     t, armed, ref, roll, pwm1 = truth.T
     armed = armed > 0.5
     assert m["segments"]["armed"][0] == pytest.approx([2.0, 18.0], abs=1e-6)
@@ -117,6 +117,6 @@ def test_quaternion_attitude_and_actuator_output_status(tmp_path):
     np.testing.assert_allclose(att.values[0], [0.1, -0.2, 3.0], atol=1e-6)
     np.testing.assert_allclose(log.signals["rates"].values[0], [0.01, 0.02, 0.03], rtol=1e-6)
     assert log.signals["outputs"].source.startswith("ACTUATOR_OUTPUT_STATUS")
-    m = analyse(log).metrics
+    m = analyse(log).to_dict()
     assert m["actuators"][0]["mean_us"] == pytest.approx(1100 + 199 / 2)
     assert m["actuators"][3]["max_us"] == 1400.0

@@ -141,10 +141,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         "file": str(log.path), "format": log.format, "software": log.software,
         "vehicle_type": log.vehicle_type, "airframe": log.airframe,
         "duration_s": log.duration_s,
-        "integrity": {"ok": log.integrity.ok, "truncated": log.integrity.truncated,
-                      "corrupt": log.integrity.corrupt,
-                      "good_until_s": None if math.isnan(log.integrity.good_until_s)
-                      else log.integrity.good_until_s, "notes": log.integrity.notes},
+        "integrity": log.integrity.to_dict(),
         "signals": {k: {"samples": len(s), "columns": list(s.columns), "unit": s.unit,
                         "source": s.source} for k, s in log.signals.items()},
         "topics": [{"name": t.name, "count": t.count,
@@ -153,7 +150,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         "parameters": len(log.parameters), "messages": len(log.messages),
     }
     if args.json:
-        from tiltquad_px4.logs.report import jsonable
+        from tiltquad_px4.logs.results import jsonable
 
         print(json.dumps(jsonable(info), indent=1))
         return 0
@@ -244,7 +241,8 @@ def _unique_names(paths: list[Path]) -> list[str]:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """``log report FILE... --out DIR``."""
-    from tiltquad_px4.logs.report import jsonable, render_index, summary_row
+    from tiltquad_px4.logs.report import render_index, summary_row
+    from tiltquad_px4.logs.results import jsonable
 
     files = expand_inputs(args.files)
     out: Path = args.out
@@ -383,7 +381,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """``log compare A B``."""
     from tiltquad_px4.logs import load_log
     from tiltquad_px4.logs.analysis import analyse
-    from tiltquad_px4.logs.report import jsonable
+    from tiltquad_px4.logs.results import jsonable
 
     ms, logs, ans = [], [], []
     for p in (args.a, args.b):
@@ -394,7 +392,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
             use_truth(log)
         an = analyse(log)
-        m = jsonable(an.metrics)
+        m = an.to_dict()
         _warn_integrity(p, m)
         ms.append(m)
         logs.append(log)

@@ -12,13 +12,33 @@ time where good data ends when the file is damaged.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.logs.flightlog import FlightLog, Signal
+from tiltquad_px4.logs.flightlog import FlightLog, OutputChannel, Signal
+from tiltquad_px4.logs.results import (
+    ActuatorStats,
+    Analysis,
+    AnalysisWindow,
+    AngleError,
+    AxisCarrier,
+    AxisTracking,
+    Correlations,
+    Lockstep,
+    ModeSegment,
+    MotorImbalance,
+    PositionError,
+    Segments,
+    SensorSpectrum,
+    SpectrumPeak,
+    StepResult,
+)
 from tiltquad_px4.sim import metrics as mt
+
+__all__ = ["AXES", "LAG_MIN_CORRELATION", "NAV_STATES", "POSITION_ALIGN_S", "RATE_AXES",
+           "SATURATION_TOL_US", "STEP_MIN_DEG", "Analysis", "analyse", "analysis_window",
+           "output_limits", "segmentation"]
 
 AXES = ("roll", "pitch", "yaw")
 RATE_AXES = ("p", "q", "r")
@@ -33,16 +53,6 @@ NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO
 LAG_MIN_CORRELATION = 0.5
 #: tolerance of "at the limit", us
 SATURATION_TOL_US = 1.0
-
-
-@dataclass
-class Analysis:
-    """Everything a report shows: JSON metrics plus the arrays the plots need."""
-
-    metrics: dict[str, Any]
-    window: list[tuple[float, float]]
-    series: dict[str, Any] = field(default_factory=dict)
-    missing: list[str] = field(default_factory=list)
 
 
 def _intervals(sig: Signal | None, t_end: float, t_start: float = 0.0) -> list[tuple[float, float]]:
@@ -80,38 +90,36 @@ def _zoh(t_src: np.ndarray, x_src: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
     return out
 
 
-def segmentation(log: FlightLog) -> dict[str, Any]:
+def _mode_name(log: FlightLog, value: float) -> str:
+    """A flight mode's name: the log's own, else PX4's nav_state names (ULog)."""
+    name = log.mode_names.get(float(value)) if log.mode_names else None
+    if name is None:
+        name = NAV_STATES.get(int(value), f"nav_state {int(value)}") \
+            if log.format == "ulog" else f"mode {int(value)}"
+    return name
+
+
+def segmentation(log: FlightLog) -> Segments:
     """Armed and in-air intervals and flight-mode segments, in s."""
     t_end = log.duration_s
-    armed = _intervals(log.signals.get("armed"), t_end)
-    in_air = _intervals(log.signals.get("in_air"), t_end)
-    modes: list[dict[str, Any]] = []
+    modes: list[ModeSegment] = []
     ns = log.signals.get("nav_state")
     if ns is not None and len(ns):
         vals = ns.values.ravel()
         for i in range(vals.size):
             if i and vals[i] == vals[i - 1]:
                 continue
-            name = log.mode_names.get(float(vals[i])) if log.mode_names else None
-            if name is None:
-                name = NAV_STATES.get(int(vals[i]), f"nav_state {int(vals[i])}") \
-                    if log.format == "ulog" else f"mode {int(vals[i])}"
             if modes:
-                modes[-1]["end_s"] = float(ns.t[i])
-            modes.append({"mode": name, "start_s": float(ns.t[i]), "end_s": float(t_end)})
-    return {
-        "armed": [[a, b] for a, b in armed],
-        "in_air": [[a, b] for a, b in in_air],
-        "modes": modes,
-        "armed_s": float(sum(b - a for a, b in armed)),
-        "in_air_s": float(sum(b - a for a, b in in_air)),
-    }
+                modes[-1].end_s = float(ns.t[i])
+            modes.append(ModeSegment(_mode_name(log, vals[i]), float(ns.t[i]), float(t_end)))
+    return Segments(armed=_intervals(log.signals.get("armed"), t_end),
+                    in_air=_intervals(log.signals.get("in_air"), t_end), modes=modes)
 
 
-def analysis_window(log: FlightLog, seg: dict[str, Any]) -> tuple[list[tuple[float, float]], str]:
+def analysis_window(log: FlightLog, seg: Segments) -> AnalysisWindow:
     """The armed intervals (or the whole log), cut where good data ends."""
-    if "armed" in log.signals and seg["armed"]:
-        win = [(a, b) for a, b in seg["armed"]]
+    if "armed" in log.signals and seg.armed:
+        win = list(seg.armed)
         kind = "armed"
     else:
         start = min((float(s.t[0]) for s in log.signals.values() if len(s)), default=0.0)
@@ -120,68 +128,71 @@ def analysis_window(log: FlightLog, seg: dict[str, Any]) -> tuple[list[tuple[flo
     g = log.integrity.good_until_s
     if math.isfinite(g):
         win = [(a, min(b, g)) for a, b in win if a < g]
-    return win, kind
+    return AnalysisWindow(kind, win)
 
 
-def _tracking(log: FlightLog, est: str, sp: str, axes_est: tuple[str, ...],
-              axes_sp: tuple[str, ...], window, series: dict, key: str) -> dict[str, Any]:
+#: radians to degrees
+DEG = 180.0 / math.pi
+
+
+def _tracking(log: FlightLog, est: str, sp: str, axes: tuple[str, ...], window: AnalysisWindow,
+              series: dict[str, Any], key: str, unit: str) -> dict[str, AxisTracking]:
     """Tracking of ``est`` against ``sp`` per axis, in degrees (or deg/s)."""
-    out: dict[str, Any] = {}
+    out: dict[str, AxisTracking] = {}
     e, s = log.signals[est], log.signals[sp]
     t = e.t
-    inside = _mask(t, window) & (t >= s.t[0]) & (t <= s.t[-1] if s.t.size else False)
+    inside = _mask(t, window.intervals) & (t >= s.t[0]) & (t <= s.t[-1] if s.t.size else False)
     series[key] = {"t": t, "est": e.values, "sp_t": s.t, "sp": s.values}
-    for ae, asp, name in zip(axes_est, axes_sp, AXES, strict=True):
-        ref = _zoh(s.t, s.column(asp), t)
-        meas = e.column(ae)
+    for ax, name in zip(axes, AXES, strict=True):
+        ref = _zoh(s.t, s.column(ax), t)
+        meas = e.column(ax)
         ok = inside & np.isfinite(ref) & np.isfinite(meas)
         if ok.sum() < 3:
-            out[name] = {"rmse_deg": None, "max_abs_error_deg": None, "mean_abs_error_deg": None,
-                         "lag_s": None, "samples": int(ok.sum())}
+            out[name] = AxisTracking(unit, None, None, None, None, int(ok.sum()))
             continue
         angle = name == "yaw" and key == "attitude"
         m = mt.tracking_metrics(t[ok], ref[ok], meas[ok], angle=angle, max_lag_s=1.0,
                                 min_correlation=LAG_MIN_CORRELATION)
-        deg = 180.0 / math.pi
-        out[name] = {"rmse_deg": m.rmse * deg, "max_abs_error_deg": m.max_abs * deg,
-                     "mean_abs_error_deg": m.mean_abs * deg,
-                     "lag_s": None if math.isnan(m.lag_s) else m.lag_s, "samples": m.n}
+        out[name] = AxisTracking(unit, m.rmse * DEG, m.max_abs * DEG, m.mean_abs * DEG,
+                                 None if math.isnan(m.lag_s) else m.lag_s, m.n)
     return out
 
 
-def _steps(log: FlightLog, window) -> list[dict[str, Any]]:
-    """Steps in the attitude setpoint and the estimate's response to each."""
-    out: list[dict[str, Any]] = []
-    if not log.has("attitude", "attitude_setpoint"):
-        return out
-    e, s = log.signals["attitude"], log.signals["attitude_setpoint"]
-    deg = 180.0 / math.pi
+def _detect_steps(s: Signal, window: AnalysisWindow) -> list[tuple[str, mt.Step]]:
+    """Steps of at least ``STEP_MIN_DEG`` in the attitude setpoint, per axis."""
     found: list[tuple[str, mt.Step]] = []
     for ax in AXES:
         ts, xs = s.t, s.column(ax)
-        keep = _mask(ts, window) & np.isfinite(xs)
+        keep = _mask(ts, window.intervals) & np.isfinite(xs)
         if keep.sum() < 3:
             continue
         steps = mt.detect_steps(ts[keep], xs[keep], min_step=math.radians(STEP_MIN_DEG[ax]),
                                 max_transition_s=0.3, min_hold_s=0.5, hold_tolerance=0.1,
                                 angle=ax == "yaw")
         found.extend((ax, st) for st in steps)
+    return found
+
+
+def _steps(log: FlightLog, window: AnalysisWindow) -> list[StepResult]:
+    """Steps in the attitude setpoint and the estimate's response to each."""
+    if not log.has("attitude", "attitude_setpoint"):
+        return []
+    e = log.signals["attitude"]
+    found = _detect_steps(log.signals["attitude_setpoint"], window)
     starts = sorted(st.t_s for _, st in found)
+    out: list[StepResult] = []
     for ax, st in found:
         # a step's window ends at the next step of any axis (or the end of its own hold)
         later = [t for t in starts if t > st.t_s]
         t_end = min(st.t_end_s, later[0]) if later else st.t_end_s
-        st = mt.Step(st.t_s, t_end, st.initial, st.final)
-        r = mt.step_response(e.t, e.column(ax), st.t_s, st.initial, st.final,
-                             t_end=st.t_end_s, angle=ax == "yaw")
+        r = mt.step_response(e.t, e.column(ax), st.t_s, st.initial, st.final, t_end=t_end,
+                             angle=ax == "yaw")
         d = r.to_dict(ax)
         for k in ("initial", "reference", "steady_state_error"):
             if d[k] is not None:
-                d[k] = float(d[k]) * deg
-        d["unit"] = "deg"
-        d["window_end_s"] = st.t_end_s
-        out.append(d)
-    out.sort(key=lambda d: d["t_step_s"])
+                d[k] = float(d[k]) * DEG
+        out.append(StepResult(**d, unit="deg", window_end_s=t_end))
+    out.sort(key=lambda d: d.t_step_s)
     return out
 
 
@@ -225,29 +236,35 @@ def output_limits(log: FlightLog, instance: int, channel: int) -> tuple[float, f
     return lo, hi, src
 
 
-def _actuators(log: FlightLog, window, kind: str, series: dict) -> list[dict[str, Any]]:
+
+
+def _actuator_stats(log: FlightLog, ch: OutputChannel, v: np.ndarray,
+                    kind: str) -> ActuatorStats:
+    """Statistics of one output's finite samples ``v`` against its limits."""
+    lo, hi, src = output_limits(log, ch.instance, ch.channel)
+    if v.size == 0:
+        stats: tuple[float | None, ...] = (None,) * 7
+    else:
+        low = float(np.mean(v <= lo + SATURATION_TOL_US))
+        up = float(np.mean(v >= hi - SATURATION_TOL_US))
+        stats = (float(v.min()), float(v.mean()), float(v.max()), float(v.std()), low + up,
+                 low, up)
+    return ActuatorStats(ch.index, ch.name, ch.instance, ch.channel, *stats,
+                         samples=int(v.size), limits_us=(lo, hi), limits_source=src,
+                         window=kind)
+
+
+def _actuators(log: FlightLog, window: AnalysisWindow,
+               series: dict[str, Any]) -> list[ActuatorStats]:
     if not log.has("outputs"):
         return []
     o = log.signals["outputs"]
-    inside = _mask(o.t, window)
+    inside = _mask(o.t, window.intervals)
     series["outputs"] = {"t": o.t, "v": o.values, "names": o.columns}
     out = []
     for ch in log.outputs:
         v = o.values[inside, ch.index]
-        v = v[np.isfinite(v)]
-        lo, hi, src = output_limits(log, ch.instance, ch.channel)
-        if v.size == 0:
-            stats = dict(min_us=None, mean_us=None, max_us=None, std_us=None,
-                         saturation_fraction=None, lower_fraction=None, upper_fraction=None)
-        else:
-            low = float(np.mean(v <= lo + SATURATION_TOL_US))
-            up = float(np.mean(v >= hi - SATURATION_TOL_US))
-            stats = dict(min_us=float(v.min()), mean_us=float(v.mean()), max_us=float(v.max()),
-                         std_us=float(v.std()), saturation_fraction=low + up,
-                         lower_fraction=low, upper_fraction=up)
-        out.append({"index": ch.index, "name": ch.name, "instance": ch.instance,
-                    "channel": ch.channel, **stats, "samples": int(v.size),
-                    "limits_us": [lo, hi], "limits_source": src, "window": kind})
+        out.append(_actuator_stats(log, ch, v[np.isfinite(v)], window.kind))
     return out
 
 
@@ -263,17 +280,16 @@ def _motor_pairs(log: FlightLog) -> list[tuple[int, int]]:
     return []
 
 
-def _imbalance(actuators: list[dict[str, Any]], pairs) -> list[dict[str, Any]]:
+def _imbalance(actuators: list[ActuatorStats],
+               pairs: list[tuple[int, int]]) -> list[MotorImbalance]:
     out = []
     for a, b in pairs:
-        ma, mb = actuators[a]["mean_us"], actuators[b]["mean_us"]
+        ma, mb = actuators[a].mean_us, actuators[b].mean_us
         if ma is None or mb is None:
             continue
-        lo_a = actuators[a]["limits_us"][0]
-        span = 0.5 * (ma + mb) - lo_a
-        out.append({"pair": [actuators[a]["name"], actuators[b]["name"]],
-                    "mean_difference_us": ma - mb,
-                    "relative_pct": 100.0 * (ma - mb) / span if span > 0 else None})
+        span = 0.5 * (ma + mb) - actuators[a].limits_us[0]
+        out.append(MotorImbalance((actuators[a].name, actuators[b].name), ma - mb,
+                                  100.0 * (ma - mb) / span if span > 0 else None))
     return out
 
 
@@ -307,149 +323,147 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(np.dot(a, b) / den) if den > 0 else None
 
 
-def _correlations(log: FlightLog, window) -> tuple[dict[str, dict[str, float | None]],
-                                                   dict[str, list[dict[str, Any]]]]:
-    """Correlation of each output with each command; the actuators carrying each axis."""
-    if not log.has("outputs"):
-        return {}, {}
-    cmds = _commands(log)
-    if not cmds:
-        return {}, {}
-    o = log.signals["outputs"]
-    inside = _mask(o.t, window)
-    t = o.t[inside]
-    corr: dict[str, dict[str, float | None]] = {}
-    for ch in log.outputs:
-        v = o.values[inside, ch.index]
-        corr[ch.name] = {k: _pearson(v, np.interp(t, tc, xc, left=np.nan, right=np.nan))
-                         for k, (tc, xc) in cmds.items()}
-    carriers: dict[str, list[dict[str, Any]]] = {}
+def _carriers(corr: dict[str, dict[str, float | None]],
+              cmds: dict[str, Any]) -> dict[str, list[AxisCarrier]]:
+    """Per axis, the outputs correlating at least 0.5 with its command (torque setpoint,
+    else rate setpoint, else measured rate), strongest first."""
+    carriers: dict[str, list[AxisCarrier]] = {}
     for ax in (*AXES, "thrust"):
         keys = [f"{ax}_torque_sp", f"{ax}_rate_sp", f"{ax}_rate"] if ax != "thrust" \
             else ["thrust_sp"]
         key = next((k for k in keys if k in cmds), None)
         if key is None:
             continue
-        rows = [{"name": nm, "correlation": c[key]} for nm, c in corr.items()
+        rows = [AxisCarrier(nm, c[key]) for nm, c in corr.items()
                 if c.get(key) is not None and abs(c[key]) >= 0.5]
-        rows.sort(key=lambda r: -abs(r["correlation"]))
+        rows.sort(key=lambda r: -abs(r.correlation))
         carriers[ax] = rows
-    return corr, carriers
+    return carriers
 
 
-def _spectrum(log: FlightLog, window, series: dict) -> dict[str, Any]:
-    """Welch PSD of gyro and accelerometer (mean removed) over the window."""
+def _correlations(log: FlightLog, window: AnalysisWindow) -> Correlations:
+    """Correlation of each output with each command; the actuators carrying each axis."""
+    if not log.has("outputs"):
+        return Correlations()
+    cmds = _commands(log)
+    if not cmds:
+        return Correlations()
+    o = log.signals["outputs"]
+    inside = _mask(o.t, window.intervals)
+    t = o.t[inside]
+    corr: dict[str, dict[str, float | None]] = {}
+    for ch in log.outputs:
+        v = o.values[inside, ch.index]
+        corr[ch.name] = {k: _pearson(v, np.interp(t, tc, xc, left=np.nan, right=np.nan))
+                         for k, (tc, xc) in cmds.items()}
+    return Correlations(corr, _carriers(corr, cmds))
+
+
+def _sensor_spectrum(s: Signal, window: AnalysisWindow, unit: str,
+                     ) -> tuple[SensorSpectrum, dict[str, Any]] | None:
+    """Welch PSD of one 3-axis sensor (mean removed) over the window, resampled on a uniform
+    grid (gaps bridged linearly); None when there are too few samples."""
     from scipy.signal import welch
 
-    out: dict[str, Any] = {}
+    inside = _mask(s.t, window.intervals)
+    t = s.t[inside]
+    if t.size < 64:
+        return None
+    d = np.diff(t)
+    d = d[d > 0]
+    if d.size == 0:
+        return None
+    dt = float(np.median(d))
+    fs = 1.0 / dt
+    if fs < 10:
+        return SensorSpectrum(skipped=f"sample rate {fs:.1f} Hz too low for a spectrum"), {}
+    grid = np.arange(t[0], t[-1], dt)
+    x = np.column_stack([np.interp(grid, t, s.values[inside, k]) for k in range(3)])
+    nper = int(min(1024, max(64, 2 ** int(math.log2(max(grid.size // 8, 64))))))
+    f, p = welch(x - x.mean(axis=0), fs=fs, nperseg=min(nper, grid.size), axis=0)
+    peaks = {}
+    band = f > 2.0
+    for k, ax in enumerate(("x", "y", "z")):
+        if band.any():
+            i = int(np.argmax(np.where(band, p[:, k], -1)))
+            # RMS from the PSD (trapezoid rule; np.trapezoid needs numpy 2)
+            area = float(np.sum(0.5 * (p[1:, k] + p[:-1, k]) * np.diff(f)))
+            peaks[ax] = SpectrumPeak(float(f[i]), float(np.sqrt(area)))
+    return SensorSpectrum(fs, unit, peaks), {"f": f, "p": p, "unit": unit}
+
+
+def _spectrum(log: FlightLog, window: AnalysisWindow,
+              series: dict[str, Any]) -> dict[str, SensorSpectrum]:
+    """Vibration spectra of the gyro and the accelerometer."""
+    out: dict[str, SensorSpectrum] = {}
     for name, unit in (("gyro", "rad/s"), ("accel", "m/s^2")):
         if not log.has(name):
             continue
-        s = log.signals[name]
-        inside = _mask(s.t, window)
-        t = s.t[inside]
-        if t.size < 64:
+        got = _sensor_spectrum(log.signals[name], window, unit)
+        if got is None:
             continue
-        d = np.diff(t)
-        d = d[d > 0]
-        if d.size == 0:
-            continue
-        dt = float(np.median(d))
-        fs = 1.0 / dt
-        if fs < 10:
-            out[name] = {"skipped": f"sample rate {fs:.1f} Hz too low for a spectrum"}
-            continue
-        grid = np.arange(t[0], t[-1], dt)
-        # resample on a uniform grid per window piece (gaps are bridged linearly)
-        x = np.column_stack([np.interp(grid, t, s.values[inside, k]) for k in range(3)])
-        nper = int(min(1024, max(64, 2 ** int(math.log2(max(grid.size // 8, 64))))))
-        f, p = welch(x - x.mean(axis=0), fs=fs, nperseg=min(nper, grid.size), axis=0)
-        peaks = {}
-        for k, ax in enumerate(("x", "y", "z")):
-            band = f > 2.0
-            if band.any():
-                i = int(np.argmax(np.where(band, p[:, k], -1)))
-                # RMS from the PSD (trapezoid rule; np.trapezoid needs numpy 2)
-                area = float(np.sum(0.5 * (p[1:, k] + p[:-1, k]) * np.diff(f)))
-                peaks[ax] = {"peak_hz": float(f[i]), "rms": float(np.sqrt(area))}
-        out[name] = {"sample_rate_hz": fs, "unit": unit, "axes": peaks}
-        series[f"psd_{name}"] = {"f": f, "p": p, "unit": unit}
+        out[name], psd = got
+        if psd:
+            series[f"psd_{name}"] = psd
     return out
+
+
+def _needs(what: str, log: FlightLog, *names: str) -> str:
+    return f"{what}: needs " + " and ".join(n for n in names if not log.has(n))
+
+
+def _tracking_sections(an: Analysis, log: FlightLog) -> None:
+    """Attitude and rate tracking, or what they miss."""
+    if log.has("attitude", "attitude_setpoint"):
+        an.attitude = _tracking(log, "attitude", "attitude_setpoint", AXES, an.window,
+                                an.series, "attitude", "deg")
+    else:
+        an.missing.append(_needs("attitude tracking", log, "attitude", "attitude_setpoint"))
+    if log.has("rates", "rates_setpoint"):
+        an.rates = _tracking(log, "rates", "rates_setpoint", RATE_AXES, an.window, an.series,
+                             "rates", "deg_s")
+    else:
+        an.missing.append(_needs("rate tracking", log, "rates", "rates_setpoint"))
 
 
 def analyse(log: FlightLog) -> Analysis:
     """All analyses of a log; what cannot be done is listed in ``missing``."""
     seg = segmentation(log)
-    window, kind = analysis_window(log, seg)
-    series: dict[str, Any] = {"segments": seg}
-    missing: list[str] = []
-    m: dict[str, Any] = {
-        "file": str(log.path),
-        "format": log.format,
-        "software": log.software,
-        "vehicle_type": log.vehicle_type,
-        "airframe": log.airframe,
-        "duration_s": float(log.duration_s),
-        "integrity": {"ok": log.integrity.ok, "truncated": log.integrity.truncated,
-                      "corrupt": log.integrity.corrupt,
-                      "good_until_s": None if math.isnan(log.integrity.good_until_s)
-                      else float(log.integrity.good_until_s),
-                      "notes": list(log.integrity.notes)},
-        "segments": seg,
-        "window": {"kind": kind, "intervals": [[a, b] for a, b in window],
-                   "duration_s": float(sum(b - a for a, b in window))},
-    }
-    if log.has("attitude", "attitude_setpoint"):
-        m["attitude"] = _tracking(log, "attitude", "attitude_setpoint", AXES, AXES, window,
-                                  series, "attitude")
-    else:
-        m["attitude"] = {}
-        missing.append("attitude tracking: needs " + " and ".join(
-            n for n in ("attitude", "attitude_setpoint") if not log.has(n)))
-    if log.has("rates", "rates_setpoint"):
-        rt = _tracking(log, "rates", "rates_setpoint", RATE_AXES, RATE_AXES, window, series,
-                       "rates")
-        m["rates"] = {ax: {k.replace("_deg", "_deg_s"): v for k, v in d.items()}
-                      for ax, d in rt.items()}
-    else:
-        m["rates"] = {}
-        missing.append("rate tracking: needs " + " and ".join(
-            n for n in ("rates", "rates_setpoint") if not log.has(n)))
-    m["steps"] = _steps(log, window)
-    acts = _actuators(log, window, kind, series)
-    m["actuators"] = acts
-    if not acts:
-        missing.append("actuator outputs (actuator_outputs / SERVO_OUTPUT_RAW / /actuators/pwm)")
-    m["imbalance"] = _imbalance(acts, _motor_pairs(log)) if acts else []
-    corr, carriers = _correlations(log, window)
-    m["correlations"] = corr
-    m["axis_actuators"] = carriers
-    m["vibration"] = _spectrum(log, window, series)
-    if not m["vibration"]:
-        missing.append("vibration spectrum: no gyro/accelerometer data")
-    m["estimation"] = _estimation(log, window)
-    m["position_estimation"] = _position_estimation(log, window)
-    m["lockstep"] = _lockstep(log)
-    m["missing"] = missing
-    return Analysis(metrics=m, window=window, series=series, missing=missing)
+    an = Analysis(file=str(log.path), format=log.format, software=log.software,
+                  vehicle_type=log.vehicle_type, airframe=log.airframe,
+                  duration_s=float(log.duration_s), integrity=log.integrity, segments=seg,
+                  window=analysis_window(log, seg))
+    _tracking_sections(an, log)
+    an.steps = _steps(log, an.window)
+    an.actuators = _actuators(log, an.window, an.series)
+    if not an.actuators:
+        an.missing.append("actuator outputs (actuator_outputs / SERVO_OUTPUT_RAW / "
+                          "/actuators/pwm)")
+    an.imbalance = _imbalance(an.actuators, _motor_pairs(log)) if an.actuators else []
+    an.correlations = _correlations(log, an.window)
+    an.vibration = _spectrum(log, an.window, an.series)
+    if not an.vibration:
+        an.missing.append("vibration spectrum: no gyro/accelerometer data")
+    an.estimation = _estimation(log, an.window)
+    an.position_estimation = _position_estimation(log, an.window)
+    an.lockstep = _lockstep(log)
+    return an
 
 
-def _estimation(log: FlightLog, window) -> dict[str, Any]:
+def _estimation(log: FlightLog, window: AnalysisWindow) -> dict[str, AngleError]:
     """Estimate against the simulation's truth, per angle in degrees (recordings only)."""
     if not log.has("attitude", "truth_attitude"):
         return {}
     e, tr = log.signals["attitude"], log.signals["truth_attitude"]
     if e.source == tr.source:
         return {}
-    out: dict[str, Any] = {}
-    inside = _mask(e.t, window)
-    deg = 180.0 / math.pi
+    out: dict[str, AngleError] = {}
+    inside = _mask(e.t, window.intervals)
     for ax in AXES:
         ref = mt.resample(tr.t, tr.column(ax), e.t, angle=ax == "yaw")
         err = mt.tracking_error(ref[inside], e.column(ax)[inside], angle=ax == "yaw")
         st = mt.error_stats(err)
-        out[ax] = {"rmse_deg": st.rmse * deg, "mean_abs_deg": st.mean_abs * deg,
-                   "max_abs_deg": st.max_abs * deg, "samples": st.n}
+        out[ax] = AngleError(st.rmse * DEG, st.mean_abs * DEG, st.max_abs * DEG, st.n)
     return out
 
 
@@ -457,7 +471,7 @@ def _estimation(log: FlightLog, window) -> dict[str, Any]:
 POSITION_ALIGN_S = 0.5
 
 
-def _position_estimation(log: FlightLog, window) -> dict[str, Any]:
+def _position_estimation(log: FlightLog, window: AnalysisWindow) -> dict[str, PositionError]:
     """Position estimate against the simulation's truth, per NED axis in m (simulations only).
 
     A PX4 log's estimate and truth have different origins (the EKF's against the simulator's
@@ -470,12 +484,12 @@ def _position_estimation(log: FlightLog, window) -> dict[str, Any]:
     e, tr = log.signals["position"], log.signals["truth_position"]
     if e.source == tr.source or not len(tr):
         return {}
-    inside = _mask(e.t, window) & (e.t >= tr.t[0]) & (e.t <= tr.t[-1])
+    inside = _mask(e.t, window.intervals) & (e.t >= tr.t[0]) & (e.t <= tr.t[-1])
     if not inside.any():
         return {}
     t0 = float(e.t[inside][0])
     align = inside & (e.t <= t0 + POSITION_ALIGN_S)
-    out: dict[str, Any] = {}
+    out: dict[str, PositionError] = {}
     for ax in ("x", "y", "z"):
         diff = e.column(ax) - mt.resample(tr.t, tr.column(ax), e.t)
         d0 = diff[align]
@@ -484,27 +498,29 @@ def _position_estimation(log: FlightLog, window) -> dict[str, Any]:
             continue
         offset = float(d0.mean())
         st = mt.error_stats(diff[inside] - offset)
-        out[ax] = {"rmse_m": st.rmse, "mean_abs_m": st.mean_abs, "max_abs_m": st.max_abs,
-                   "offset_m": offset, "samples": st.n}
+        out[ax] = PositionError(st.rmse, st.mean_abs, st.max_abs, offset, st.n)
     return out
 
 
-def _lockstep(log: FlightLog) -> dict[str, Any]:
+def _column_max(s: Signal, name: str) -> float | None:
+    return float(np.nanmax(s.column(name))) if name in s.columns else None
+
+
+def _lockstep(log: FlightLog) -> Lockstep | None:
     """Lockstep statistics of a bridge run: steps, simulated time, waiting for PX4."""
     if not log.has("lockstep"):
-        return {}
+        return None
     s = log.signals["lockstep"]
-    out: dict[str, Any] = {"messages": len(s)}
-    if "step" in s.columns:
-        out["steps"] = float(np.nanmax(s.column("step")))
-    if "sim_time_us" in s.columns:
-        out["sim_time_s"] = float(np.nanmax(s.column("sim_time_us"))) / 1e6
+    out = Lockstep(messages=len(s), steps=_column_max(s, "step"),
+                   replies=_column_max(s, "replies"))   # PX4's replies so far: the last count
+    sim_us = _column_max(s, "sim_time_us")
+    if sim_us is not None:
+        out.sim_time_s = sim_us / 1e6
     if "wall_wait_s" in s.columns:
         w = s.column("wall_wait_s")
         w = w[np.isfinite(w)]
         if w.size:
-            out.update(wall_wait_mean_s=float(w.mean()), wall_wait_max_s=float(w.max()),
-                       wall_wait_total_s=float(w.sum()))
-    if "replies" in s.columns:                  # PX4's replies so far: the last count
-        out["replies"] = float(np.nanmax(s.column("replies")))
+            out.wall_wait_mean_s = float(w.mean())
+            out.wall_wait_max_s = float(w.max())
+            out.wall_wait_total_s = float(w.sum())
     return out

@@ -142,6 +142,13 @@ class Integrity:
             self.good_until_s = t_s if math.isnan(self.good_until_s) else min(
                 self.good_until_s, t_s)
 
+    def to_dict(self) -> dict[str, object]:
+        """``ok``, ``truncated``, ``corrupt``, ``good_until_s`` (None when the whole log is
+        good) and ``notes``, as in ``metrics.json`` and ``log info --json``."""
+        return {"ok": self.ok, "truncated": self.truncated, "corrupt": self.corrupt,
+                "good_until_s": None if math.isnan(self.good_until_s)
+                else float(self.good_until_s), "notes": list(self.notes)}
+
 
 @dataclass
 class FlightLog:

@@ -6,14 +6,20 @@ import html
 import json
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.logs.analysis import AXES, Analysis, analyse
-from tiltquad_px4.logs.flightlog import FlightLog
+from tiltquad_px4.logs.analysis import AXES, analyse
+from tiltquad_px4.logs.flightlog import FlightLog, Integrity
+from tiltquad_px4.logs.results import Analysis, AxisTracking
+
+__all__ = ["apply_naming", "integrity_banner", "render_compare", "render_figures",
+           "render_index", "render_report", "report_one", "summary_row", "use_truth",
+           "warm_up"]
 
 _CSS = """
 body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:1.2em auto;max-width:72em;
@@ -40,22 +46,6 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return html.escape(str(v))
 
 
-def jsonable(obj: Any) -> Any:
-    """Recursively turn numpy values and NaN into JSON-ready values (NaN -> None)."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        x = float(obj)
-        return x if math.isfinite(x) else None
-    return obj
-
-
 def _table(head: list[str], rows: list[list[Any]], left: int = 1) -> str:
     h = "".join(f"<th class='l'>{html.escape(c)}</th>" if i < left else
                 f"<th>{html.escape(c)}</th>" for i, c in enumerate(head))
@@ -71,18 +61,17 @@ def _img(b64: str, alt: str) -> str:
     return f"<img alt='{html.escape(alt)}' src='data:image/png;base64,{b64}'>"
 
 
-def integrity_banner(m: dict[str, Any]) -> str:
+def integrity_banner(integ: Integrity) -> str:
     """The banner at the top of the report: damaged or complete."""
-    integ = m["integrity"]
-    notes = "".join(f"<li>{html.escape(n)}</li>" for n in integ["notes"])
-    if not integ["ok"]:
-        what = " and ".join(w for w, f in (("truncated", integ["truncated"]),
-                                           ("corrupt", integ["corrupt"])) if f)
-        until = integ["good_until_s"]
-        when = f" Good data ends at <b>{until:.3f} s</b>;" if until is not None else ""
+    notes = "".join(f"<li>{html.escape(n)}</li>" for n in integ.notes)
+    if not integ.ok:
+        what = " and ".join(w for w, f in (("truncated", integ.truncated),
+                                           ("corrupt", integ.corrupt)) if f)
+        until = integ.good_until_s
+        when = f" Good data ends at <b>{until:.3f} s</b>;" if not math.isnan(until) else ""
         return (f"<div class='banner bad'><b>Damaged log: {what}.</b>{when} the analyses use "
                 f"the good part only.<ul>{notes}</ul></div>")
-    if integ["notes"]:
+    if integ.notes:
         return f"<div class='banner warn'>Log complete. Notes:<ul>{notes}</ul></div>"
     return "<div class='banner ok'>Log complete: no truncation or corruption found.</div>"
 
@@ -105,169 +94,223 @@ def render_figures(jobs: list[tuple[str, tuple, dict]]) -> list[str]:
     return pl.render(jobs)
 
 
-def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
-    """The HTML text of one log's report (one section per analysis)."""
-    jobs: list[tuple[str, tuple, dict]] = []
+@dataclass
+class _Figure:
+    """Place of a figure in the report, filled once all plot jobs have been drawn."""
 
-    class _Plot:
-        """Placeholder replaced by the rendered figure once all jobs have run."""
+    index: int
+    alt: str
 
-        def __init__(self, name: str, alt: str, *args: Any, **kw: Any) -> None:
-            self.index = len(jobs)
-            self.alt = alt
-            jobs.append((name, args, kw))
 
-    m = an.metrics
-    s = an.series
-    seg = m["segments"]
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Flight log report: "
-             f"{html.escape(log.path.name)}</title><style>{_CSS}</style></head><body>",
-             f"<h1>Flight log report: {html.escape(log.path.name)}</h1>",
-             integrity_banner(m)]
-    parts.append(_table(["", ""], [
-        ["file", str(log.path)], ["format", log.format], ["software", log.software or "–"],
-        ["vehicle type", log.vehicle_type or "–"], ["airframe", log.airframe or "–"],
-        ["output naming", "tilt-quad (motors 1-4, phi2, phi4, theta2, theta4)" if log.tiltquad
-         else "generic"],
-        ["duration [s]", m["duration_s"]],
-        ["analysis window", f"{m['window']['kind']}: {m['window']['duration_s']:.1f} s"]], left=2))
+class _Figures:
+    """The plot jobs of one report, collected while its sections are written."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.jobs: list[tuple[str, tuple, dict]] = []
+
+    def add(self, name: str, alt: str, *args: Any, **kw: Any) -> list[_Figure]:
+        """A figure of kind ``name`` (none when plots are off)."""
+        if not self.enabled:
+            return []
+        self.jobs.append((name, args, kw))
+        return [_Figure(len(self.jobs) - 1, alt)]
+
+
+_Part = str | _Figure
+
+
+def _muted(text: str) -> str:
+    return f"<p class='muted'>{text}</p>"
+
+
+def _head(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    """Title, integrity banner, the log's description and what could not be analysed."""
+    parts: list[_Part] = [
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Flight log report: "
+        f"{html.escape(log.path.name)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>Flight log report: {html.escape(log.path.name)}</h1>",
+        integrity_banner(an.integrity),
+        _table(["", ""], [
+            ["file", str(log.path)], ["format", log.format], ["software", log.software or "–"],
+            ["vehicle type", log.vehicle_type or "–"], ["airframe", log.airframe or "–"],
+            ["output naming", "tilt-quad (motors 1-4, phi2, phi4, theta2, theta4)"
+             if log.tiltquad else "generic"],
+            ["duration [s]", an.duration_s],
+            ["analysis window", f"{an.window.kind}: {an.window.duration_s:.1f} s"]], left=2)]
     if an.missing:
         parts.append("<div class='banner warn'>Not analysed (missing in this log):<ul>" +
                      "".join(f"<li>{html.escape(x)}</li>" for x in an.missing) + "</ul></div>")
+    return parts
 
-    parts.append("<h2>1. Flight segments</h2>")
-    parts.append(f"<p>armed {seg['armed_s']:.1f} s, in air {seg['in_air_s']:.1f} s.</p>")
-    if seg["modes"]:
+
+def _segments(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    seg = an.segments
+    parts: list[_Part] = ["<h2>1. Flight segments</h2>",
+                          f"<p>armed {seg.armed_s:.1f} s, in air {seg.in_air_s:.1f} s.</p>"]
+    if seg.modes:
         parts.append(_table(["mode", "start [s]", "end [s]"],
-                            [[x["mode"], x["start_s"], x["end_s"]] for x in seg["modes"]]))
-    parts.append("<h2>2. Attitude tracking</h2>")
-    if m["attitude"]:
-        parts.append(_table(["axis", "RMSE [deg]", "max |error| [deg]", "mean |error| [deg]",
-                             "lag [s]", "samples"],
-                            [[ax, d["rmse_deg"], d["max_abs_error_deg"], d["mean_abs_error_deg"],
-                              d["lag_s"], d["samples"]] for ax, d in m["attitude"].items()]))
-        if plots:
-            parts.append(_Plot("tracking", "attitude tracking", s["attitude"], AXES,
-                               AXES, 180 / math.pi, "deg", an.window, segments=seg,
-                               angle_wrap=(False, False, True)))
-    else:
-        parts.append("<p class='muted'>No attitude and attitude setpoint in this log.</p>")
-    parts.append("<h2>3. Step responses</h2>")
-    if m["steps"]:
-        parts.append(_table(["axis", "t [s]", "from [deg]", "to [deg]", "rise [s]",
-                             "settling [s]", "overshoot [%]", "steady-state error [deg]"],
-                            [[d["signal"], d["t_step_s"], d["initial"], d["reference"],
-                              d["rise_time_s"], d["settling_time_s"], d["overshoot_pct"],
-                              d["steady_state_error"]] for d in m["steps"]]))
-        if plots:
-            e = log.signals["attitude"]
-            parts.append(_Plot("steps", "steps", e.t, e.values, m["steps"], AXES))
-    else:
-        parts.append("<p class='muted'>No step found in the attitude setpoints "
-                     "(steps of at least 3 deg roll/pitch or 10 deg yaw, held 0.5 s).</p>")
-    parts.append("<h2>4. Rate tracking</h2>")
-    if m["rates"]:
-        parts.append(_table(["axis", "RMSE [deg/s]", "max |error| [deg/s]",
-                             "mean |error| [deg/s]", "lag [s]", "samples"],
-                            [[ax, d["rmse_deg_s"], d["max_abs_error_deg_s"],
-                              d["mean_abs_error_deg_s"], d["lag_s"], d["samples"]]
-                             for ax, d in m["rates"].items()]))
-        if plots:
-            parts.append(_Plot("tracking", "rate tracking", s["rates"], ("p", "q", "r"),
-                               ("roll rate", "pitch rate", "yaw rate"), 180 / math.pi,
-                               "deg/s", an.window))
-    else:
-        parts.append("<p class='muted'>No angular rates and rate setpoints in this log.</p>")
-    parts.append("<h2>5. Actuator outputs</h2>")
-    if m["actuators"]:
-        parts.append(f"<p>Statistics over the {m['window']['kind']} window; saturation = "
-                     "fraction of samples within 1 us of the lower or upper limit.</p>")
-        parts.append(_table(["index", "name", "min [us]", "mean [us]", "max [us]", "std [us]",
-                             "at lower", "at upper", "saturation", "limits [us]"],
-                            [[a["index"], a["name"], a["min_us"], a["mean_us"], a["max_us"],
-                              a["std_us"], a["lower_fraction"], a["upper_fraction"],
-                              a["saturation_fraction"],
-                              f"{a['limits_us'][0]:.0f}-{a['limits_us'][1]:.0f} "
-                              f"({a['limits_source']})"] for a in m["actuators"]], left=2))
-        if m["imbalance"]:
-            parts.append("<p>Imbalance of opposite motors (mean difference; a steady "
-                         "difference is the trim the controller holds):</p>")
-            parts.append(_table(["pair", "mean difference [us]", "relative [%]"],
-                                [[" - ".join(d["pair"]), d["mean_difference_us"],
-                                  d["relative_pct"]] for d in m["imbalance"]]))
-        if plots:
-            parts.append(_Plot("outputs", "actuator outputs", s["outputs"], an.window,
-                               _output_groups(log)))
-    else:
-        parts.append("<p class='muted'>No actuator outputs in this log.</p>")
-    parts.append("<h2>6. Which actuators carry each axis</h2>")
-    if m["correlations"]:
-        keys = list(next(iter(m["correlations"].values())).keys())
-        parts.append("<p>Pearson correlation of each output with each command over the "
-                     "window.</p>")
-        parts.append(_table(["output", *keys], [[nm, *[c[k] for k in keys]]
-                                                for nm, c in m["correlations"].items()]))
-        parts.append(_table(["axis", "actuators with |correlation| >= 0.5"],
-                            [[ax, ", ".join(f"{r['name']} ({r['correlation']:+.2f})"
-                                            for r in rows) or "none"]
-                             for ax, rows in m["axis_actuators"].items()], left=2))
-    else:
-        parts.append("<p class='muted'>Needs actuator outputs and axis commands.</p>")
-    parts.append("<h2>7. Vibration</h2>")
-    vib = m["vibration"]
-    psds = [(n, s[f"psd_{n}"]) for n in ("gyro", "accel") if f"psd_{n}" in s]
-    if vib:
-        rows = []
-        for n, d in vib.items():
-            if "skipped" in d:
-                rows.append([n, d["skipped"], "", "", ""])
-                continue
-            for ax, p in d["axes"].items():
-                rows.append([f"{n} {ax}", d["sample_rate_hz"], p["peak_hz"], p["rms"], d["unit"]])
-        parts.append(_table(["sensor", "rate [Hz]", "peak above 2 Hz [Hz]", "RMS", "unit"], rows))
-        if plots and psds:
-            parts.append(_Plot("spectrum", "vibration spectrum", psds))
-    else:
-        parts.append("<p class='muted'>No gyro/accelerometer data.</p>")
-    pos = m.get("position_estimation") or {}
-    if m["estimation"] or pos or m["lockstep"]:
-        parts.append("<h2>Simulation and bridge</h2>")
-        if m["estimation"]:
-            parts.append("<p>Estimate against the simulation's truth over the window:</p>")
-            parts.append(_table(["angle", "RMSE [deg]", "mean |error| [deg]",
-                                 "max |error| [deg]", "samples"],
-                                [[ax, d["rmse_deg"], d["mean_abs_deg"], d["max_abs_deg"],
-                                  d["samples"]] for ax, d in m["estimation"].items()]))
-        if pos:
-            parts.append("<p>Position estimate against the truth over the window (NED; the "
-                         "two frames aligned over the window's first 0.5 s, on the ground: "
-                         "the errors are those built up since):</p>")
-            parts.append(_table(["axis", "RMSE [m]", "mean |error| [m]", "max |error| [m]",
-                                 "origin offset removed [m]", "samples"],
-                                [[ax, d["rmse_m"], d["mean_abs_m"], d["max_abs_m"],
-                                  d["offset_m"], d["samples"]] for ax, d in pos.items()]))
-        if m["lockstep"]:
-            parts.append("<p>Lockstep with PX4:</p>")
-            parts.append(_table(["quantity", "value"], [[k, v] for k, v in
-                                                        m["lockstep"].items()]))
-    parts.append("<h2>8. Logged messages</h2>")
-    if log.messages:
-        rows = [[f"{t:.3f}", lvl, txt] for t, lvl, txt in log.messages[:500]]
-        parts.append(_table(["t [s]", "level", "message"], rows, left=3))
-    else:
-        parts.append("<p class='muted'>None.</p>")
-    parts.append("<h2>9. Topics and parameters</h2>")
-    parts.append("<details><summary>" + f"{len(log.topics)} topics/messages</summary>" +
-                 _table(["topic", "count", "rate [Hz]"],
-                        [[ti.name, ti.count, ti.rate_hz] for ti in log.topics]) + "</details>")
+                            [[x.mode, x.start_s, x.end_s] for x in seg.modes]))
+    return parts
+
+
+def _tracking_table(tracking: dict[str, AxisTracking], unit: str) -> str:
+    return _table(["axis", f"RMSE [{unit}]", f"max |error| [{unit}]", f"mean |error| [{unit}]",
+                   "lag [s]", "samples"],
+                  [[ax, d.rmse, d.max_abs_error, d.mean_abs_error, d.lag_s, d.samples]
+                   for ax, d in tracking.items()])
+
+
+def _attitude(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    if not an.attitude:
+        return ["<h2>2. Attitude tracking</h2>",
+                _muted("No attitude and attitude setpoint in this log.")]
+    return ["<h2>2. Attitude tracking</h2>", _tracking_table(an.attitude, "deg"),
+            *figs.add("tracking", "attitude tracking", an.series["attitude"], AXES, AXES,
+                      180 / math.pi, "deg", an.window.intervals,
+                      segments=an.segments.to_dict(), angle_wrap=(False, False, True))]
+
+
+def _steps(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    if not an.steps:
+        return ["<h2>3. Step responses</h2>",
+                _muted("No step found in the attitude setpoints (steps of at least 3 deg "
+                       "roll/pitch or 10 deg yaw, held 0.5 s).")]
+    e = log.signals["attitude"]
+    return ["<h2>3. Step responses</h2>",
+            _table(["axis", "t [s]", "from [deg]", "to [deg]", "rise [s]", "settling [s]",
+                    "overshoot [%]", "steady-state error [deg]"],
+                   [[d.signal, d.t_step_s, d.initial, d.reference, d.rise_time_s,
+                     d.settling_time_s, d.overshoot_pct, d.steady_state_error]
+                    for d in an.steps]),
+            *figs.add("steps", "steps", e.t, e.values, [d.to_dict() for d in an.steps], AXES)]
+
+
+def _rates(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    if not an.rates:
+        return ["<h2>4. Rate tracking</h2>",
+                _muted("No angular rates and rate setpoints in this log.")]
+    return ["<h2>4. Rate tracking</h2>", _tracking_table(an.rates, "deg/s"),
+            *figs.add("tracking", "rate tracking", an.series["rates"], ("p", "q", "r"),
+                      ("roll rate", "pitch rate", "yaw rate"), 180 / math.pi, "deg/s",
+                      an.window.intervals)]
+
+
+def _actuators(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    if not an.actuators:
+        return ["<h2>5. Actuator outputs</h2>", _muted("No actuator outputs in this log.")]
+    parts: list[_Part] = [
+        "<h2>5. Actuator outputs</h2>",
+        f"<p>Statistics over the {an.window.kind} window; saturation = fraction of samples "
+        "within 1 us of the lower or upper limit.</p>",
+        _table(["index", "name", "min [us]", "mean [us]", "max [us]", "std [us]", "at lower",
+                "at upper", "saturation", "limits [us]"],
+               [[a.index, a.name, a.min_us, a.mean_us, a.max_us, a.std_us, a.lower_fraction,
+                 a.upper_fraction, a.saturation_fraction,
+                 f"{a.limits_us[0]:.0f}-{a.limits_us[1]:.0f} ({a.limits_source})"]
+                for a in an.actuators], left=2)]
+    if an.imbalance:
+        parts.append("<p>Imbalance of opposite motors (mean difference; a steady difference "
+                     "is the trim the controller holds):</p>")
+        parts.append(_table(["pair", "mean difference [us]", "relative [%]"],
+                            [[" - ".join(d.pair), d.mean_difference_us, d.relative_pct]
+                             for d in an.imbalance]))
+    parts += figs.add("outputs", "actuator outputs", an.series["outputs"], an.window.intervals,
+                      _output_groups(log))
+    return parts
+
+
+def _carriers(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    corr = an.correlations
+    if not corr.by_output:
+        return ["<h2>6. Which actuators carry each axis</h2>",
+                _muted("Needs actuator outputs and axis commands.")]
+    keys = list(next(iter(corr.by_output.values())).keys())
+    return ["<h2>6. Which actuators carry each axis</h2>",
+            "<p>Pearson correlation of each output with each command over the window.</p>",
+            _table(["output", *keys], [[nm, *[c[k] for k in keys]]
+                                       for nm, c in corr.by_output.items()]),
+            _table(["axis", "actuators with |correlation| >= 0.5"],
+                   [[ax, ", ".join(f"{r.name} ({r.correlation:+.2f})" for r in rows) or "none"]
+                    for ax, rows in corr.carriers.items()], left=2)]
+
+
+def _vibration(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    if not an.vibration:
+        return ["<h2>7. Vibration</h2>", _muted("No gyro/accelerometer data.")]
+    rows: list[list[Any]] = []
+    for n, d in an.vibration.items():
+        if d.skipped is not None:
+            rows.append([n, d.skipped, "", "", ""])
+            continue
+        rows.extend([f"{n} {ax}", d.sample_rate_hz, p.peak_hz, p.rms, d.unit]
+                    for ax, p in d.axes.items())
+    psds = [(n, an.series[f"psd_{n}"]) for n in ("gyro", "accel") if f"psd_{n}" in an.series]
+    return ["<h2>7. Vibration</h2>",
+            _table(["sensor", "rate [Hz]", "peak above 2 Hz [Hz]", "RMS", "unit"], rows),
+            *(figs.add("spectrum", "vibration spectrum", psds) if psds else [])]
+
+
+def _simulation(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    """Estimation against the truth and the bridge's lockstep (simulations only)."""
+    if not (an.estimation or an.position_estimation or an.lockstep):
+        return []
+    parts: list[_Part] = ["<h2>Simulation and bridge</h2>"]
+    if an.estimation:
+        parts.append("<p>Estimate against the simulation's truth over the window:</p>")
+        parts.append(_table(["angle", "RMSE [deg]", "mean |error| [deg]", "max |error| [deg]",
+                             "samples"],
+                            [[ax, d.rmse_deg, d.mean_abs_deg, d.max_abs_deg, d.samples]
+                             for ax, d in an.estimation.items()]))
+    if an.position_estimation:
+        parts.append("<p>Position estimate against the truth over the window (NED; the two "
+                     "frames aligned over the window's first 0.5 s, on the ground: the errors "
+                     "are those built up since):</p>")
+        parts.append(_table(["axis", "RMSE [m]", "mean |error| [m]", "max |error| [m]",
+                             "origin offset removed [m]", "samples"],
+                            [[ax, d.rmse_m, d.mean_abs_m, d.max_abs_m, d.offset_m, d.samples]
+                             for ax, d in an.position_estimation.items()]))
+    if an.lockstep:
+        parts.append("<p>Lockstep with PX4:</p>")
+        parts.append(_table(["quantity", "value"],
+                            [[k, v] for k, v in an.lockstep.to_dict().items()]))
+    return parts
+
+
+def _messages(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    if not log.messages:
+        return ["<h2>8. Logged messages</h2>", _muted("None.")]
+    rows = [[f"{t:.3f}", lvl, txt] for t, lvl, txt in log.messages[:500]]
+    return ["<h2>8. Logged messages</h2>", _table(["t [s]", "level", "message"], rows, left=3)]
+
+
+def _topics(log: FlightLog, an: Analysis, figs: _Figures) -> list[_Part]:
+    parts: list[_Part] = [
+        "<h2>9. Topics and parameters</h2>",
+        f"<details><summary>{len(log.topics)} topics/messages</summary>" +
+        _table(["topic", "count", "rate [Hz]"],
+               [[ti.name, ti.count, ti.rate_hz] for ti in log.topics]) + "</details>"]
     if log.parameters:
-        parts.append("<details><summary>" + f"{len(log.parameters)} parameters</summary>" +
+        parts.append(f"<details><summary>{len(log.parameters)} parameters</summary>" +
                      _table(["name", "value"], [[k, v] for k, v in
                                                 sorted(log.parameters.items())], left=1) +
                      "</details>")
     parts.append("<p class='muted'>Generated by tiltquad-px4 log report.</p></body></html>")
-    pngs = render_figures(jobs)
-    return "".join(_img(pngs[p.index], p.alt) if isinstance(p, _Plot) else p for p in parts)
+    return parts
+
+
+#: the report's sections in order, each (log, analysis, figures) -> HTML parts
+_SECTIONS: tuple[Callable[[FlightLog, Analysis, _Figures], list[_Part]], ...] = (
+    _head, _segments, _attitude, _steps, _rates, _actuators, _carriers, _vibration,
+    _simulation, _messages, _topics)
+
+
+def render_report(log: FlightLog, an: Analysis, plots: bool = True) -> str:
+    """The HTML text of one log's report (one section per analysis)."""
+    figs = _Figures(plots)
+    parts = [p for section in _SECTIONS for p in section(log, an, figs)]
+    pngs = render_figures(figs.jobs)
+    return "".join(_img(pngs[p.index], p.alt) if isinstance(p, _Figure) else p for p in parts)
 
 
 def warm_up(tlogs: bool = False) -> None:
@@ -311,7 +354,7 @@ def report_one(path: Path, out_dir: Path, plots: bool = True, tiltquad: bool | N
     if tiltquad is not None:
         apply_naming(log, tiltquad)
     an = analyse(log)
-    metrics = jsonable(an.metrics)
+    metrics = an.to_dict()
     text = render_report(log, an, plots=plots)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -395,14 +438,14 @@ def render_compare(logs: list[FlightLog], analyses: list[Analysis], rows: list[d
              f"{html.escape(logs[0].path.name)} and {html.escape(logs[1].path.name)}</title>"
              f"<style>{_CSS}</style></head><body><h1>Flight logs compared</h1>"]
     for nm, an in zip(names, analyses, strict=True):
-        parts.append(f"<p>{html.escape(nm)}</p>{integrity_banner(an.metrics)}")
+        parts.append(f"<p>{html.escape(nm)}</p>{integrity_banner(an.integrity)}")
     parts.append(_table(["metric", "A", "B", "B - A"],
                         [[r["metric"], r["a"], r["b"], r["difference"]] for r in rows]))
     jobs: list[tuple[str, tuple, dict]] = []
     titles: list[str] = []
 
     def start(lg: FlightLog, an: Analysis) -> float:
-        return an.window[0][0] if an.window else 0.0
+        return an.window.intervals[0][0] if an.window.intervals else 0.0
 
     if plots and all(lg.has("attitude") for lg in logs):
         curves = []
