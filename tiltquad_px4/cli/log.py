@@ -8,12 +8,20 @@ import math
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from tiltquad_px4.errors import UserError
 
+if TYPE_CHECKING:
+    from concurrent.futures import ProcessPoolExecutor
+
 LOG_SUFFIXES = (".ulg", ".tlog", ".mcap")
+
+
+__all__ = ["LOG_SUFFIXES", "ReportJob", "cmd_compare", "cmd_export", "cmd_info", "cmd_report",
+           "compare_metrics", "expand_inputs", "register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -22,7 +30,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description="Flight-log tools: info, report, compare, export.")
     sub = p.add_subparsers(dest="log_command", metavar="SUBCOMMAND")
     sub.required = True
+    for add in (_add_info, _add_report, _add_compare, _add_export):
+        add(sub)
 
+
+def _add_info(sub: argparse._SubParsersAction) -> None:
     q = sub.add_parser("info", help="format, software, vehicle, duration, topics",
                        description="Show a log's format, software version, vehicle type, "
                                    "duration, integrity and topics/messages with counts and "
@@ -31,6 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument("--json", action="store_true", help="print JSON instead of text")
     q.set_defaults(func=cmd_info)
 
+
+def _add_report(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("report", help="HTML report and metrics.json per log",
                        description="Analyse logs and write DIR/report.html (self-contained) and "
                                    "DIR/metrics.json; several files or a folder give one "
@@ -56,6 +70,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="never use the tilt-quad output names")
     r.set_defaults(func=cmd_report)
 
+
+def _add_compare(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("compare", help="compare two logs (e.g. simulation against flight)",
                        description="Print the metrics of two logs side by side with their "
                                    "differences.")
@@ -69,6 +85,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "DIR/compare.json")
     c.set_defaults(func=cmd_compare)
 
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("export", help="convert a log to MCAP or CSV",
                        description="Export a log to MCAP (JSON channels with JSON schemas that "
                                    "Foxglove plots) or to CSV files, one per signal.")
@@ -188,7 +206,11 @@ class ReportJob(NamedTuple):
     attitude: str = "estimate"
 
 
-def _report_worker(job: ReportJob) -> tuple[str, Any, str | None, float]:
+#: what a report job gives back: path, metrics, error, seconds
+_Result = tuple[str, Any, str | None, float]
+
+
+def _report_worker(job: ReportJob) -> _Result:
     """Process-pool worker: one log's report; user errors come back as text."""
     from tiltquad_px4.logs.report import report_one
 
@@ -241,59 +263,78 @@ def _unique_names(paths: list[Path]) -> list[str]:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """``log report FILE... --out DIR``."""
-    from tiltquad_px4.logs.report import render_index, summary_row
-    from tiltquad_px4.logs.results import jsonable
-
     files = expand_inputs(args.files)
-    out: Path = args.out
-    single = len(files) == 1 and not args.files[0].is_dir()
-    plots = not args.no_plots
-    if single:
-        job = ReportJob(str(files[0]), str(out), plots, args.tiltquad, args.strict, True,
-                        args.attitude)
-        print(f"[1/1] {files[0]} ...", file=sys.stderr, flush=True)
-        path, m, err, dt = _report_worker(job)
-        if err is not None:
-            raise UserError(err)
-        _warn_integrity(files[0], m)
-        print(f"[1/1] {files[0]} done in {dt:.2f} s -> {out / 'report.html'}", file=sys.stderr)
-        print(_summary([summary_row(files[0].name, m)]))
-        return 0
+    if len(files) == 1 and not args.files[0].is_dir():
+        return _report_single(files[0], args)
     names = _unique_names(files)
-    jobs = [ReportJob(str(f), str(out / n), plots, args.tiltquad, args.strict, False,
-                      args.attitude)
+    jobs = [ReportJob(str(f), str(args.out / n), not args.no_plots, args.tiltquad, args.strict,
+                      False, args.attitude)
             for f, n in zip(files, names, strict=True)]
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:
         raise UserError(f"--jobs {args.jobs}: must be at least 1")
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UserError(f"{out}: cannot create the output folder: {exc.strerror or exc}") from exc
-    results: dict[str, tuple[Any, str | None]] = {}
-    done = 0
+        raise UserError(f"{args.out}: cannot create the output folder: "
+                        f"{exc.strerror or exc}") from exc
+    results = _run_batch(jobs, n_jobs)
+    rows = _write_batch(args.out, files, names, results)
+    print(_summary(rows))
+    failed = [r for r in rows if r.get("error")]
+    print(f"{len(rows) - len(failed)} of {len(rows)} logs reported -> {args.out / 'index.html'}",
+          file=sys.stderr)
+    for r in failed:
+        print(f"tiltquad-px4: error: {r['error']}", file=sys.stderr)
+    return 2 if failed else 0
+
+
+def _report_single(path: Path, args: argparse.Namespace) -> int:
+    """One log given as a file: its report in ``--out`` itself, progress shown."""
+    from tiltquad_px4.logs.report import summary_row
+
+    job = ReportJob(str(path), str(args.out), not args.no_plots, args.tiltquad, args.strict,
+                    True, args.attitude)
+    print(f"[1/1] {path} ...", file=sys.stderr, flush=True)
+    _, m, err, dt = _report_worker(job)
+    if err is not None:
+        raise UserError(err)
+    _warn_integrity(path, m)
+    print(f"[1/1] {path} done in {dt:.2f} s -> {args.out / 'report.html'}", file=sys.stderr)
+    print(_summary([summary_row(path.name, m)]))
+    return 0
+
+
+def _batch_results(jobs: list[ReportJob],
+                   n_jobs: int) -> tuple[Iterator[_Result], ProcessPoolExecutor | None]:
+    """``(path, metrics, error, seconds)`` of each job as they finish, and the pool (None
+    when the jobs run in this process)."""
     if n_jobs == 1 or len(jobs) == 1:
-        iterator = map(_report_worker, jobs)
-        pool = None
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        return map(_report_worker, jobs), None
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        from tiltquad_px4.logs.report import warm_up
+    from tiltquad_px4.logs.report import warm_up
 
-        try:
-            ctx = mp.get_context("fork")
-            warm_up(tlogs=any(f.suffix.lower() == ".tlog" for f in files))  # shared by forks
-        except ValueError:
-            ctx = mp.get_context()
-        pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
-        # largest files first, so no worker is left alone with a big file at the end
-        order = sorted(jobs, key=lambda j: -_size(j.path))
-        futures = [pool.submit(_report_worker, j) for j in order]
-        iterator = (f.result() for f in as_completed(futures))
     try:
-        for path, m, err, dt in iterator:
-            done += 1
+        ctx = mp.get_context("fork")
+        warm_up(tlogs=any(j.path.lower().endswith(".tlog") for j in jobs))  # shared by forks
+    except ValueError:
+        ctx = mp.get_context()
+    pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
+    # largest files first, so no worker is left alone with a big file at the end
+    order = sorted(jobs, key=lambda j: -_size(j.path))
+    futures = [pool.submit(_report_worker, j) for j in order]
+    return (f.result() for f in as_completed(futures)), pool
+
+
+def _run_batch(jobs: list[ReportJob], n_jobs: int) -> dict[str, tuple[Any, str | None]]:
+    """Run the jobs (in ``n_jobs`` worker processes), reporting each as it finishes;
+    path -> (metrics, error)."""
+    results: dict[str, tuple[Any, str | None]] = {}
+    iterator, pool = _batch_results(jobs, n_jobs)
+    try:
+        for done, (path, m, err, dt) in enumerate(iterator, start=1):
             results[path] = (m, err)
             if err is None:
                 print(f"[{done}/{len(jobs)}] {path} ok ({dt:.2f} s)", file=sys.stderr,
@@ -305,27 +346,26 @@ def cmd_report(args: argparse.Namespace) -> int:
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
+    return results
+
+
+def _write_batch(out: Path, files: list[Path], names: list[str],
+                 results: dict[str, tuple[Any, str | None]]) -> list[dict[str, Any]]:
+    """DIR/index.html and DIR/metrics.json of a batch; the summary rows."""
+    from tiltquad_px4.logs.report import render_index, summary_row
+    from tiltquad_px4.logs.results import jsonable
+
     rows, links, entries = [], {}, []
     for f, n in zip(files, names, strict=True):
         m, err = results[str(f)]
         rows.append(summary_row(n, m, err))
-        if err is None:
-            links[n] = f"{n}/report.html"
-        elif m is not None:
+        if err is None or m is not None:
             links[n] = f"{n}/report.html"
         entries.append({"file": str(f), "name": n, "report": f"{n}/report.html" if err is None
                         else None, "error": err, "metrics": m})
     (out / "index.html").write_text(render_index(rows, links), encoding="utf-8")
     (out / "metrics.json").write_text(json.dumps(jsonable({"logs": entries}), indent=1))
-    print(_summary(rows))
-    failed = [r for r in rows if r.get("error")]
-    print(f"{len(rows) - len(failed)} of {len(rows)} logs reported -> {out / 'index.html'}",
-          file=sys.stderr)
-    if failed:
-        for r in failed:
-            print(f"tiltquad-px4: error: {r['error']}", file=sys.stderr)
-        return 2
-    return 0
+    return rows
 
 
 def _summary(rows: list[dict[str, Any]]) -> str:

@@ -35,6 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["TILTQUAD_OUTPUT_NAMES", "FlightLog", "Integrity", "OutputChannel", "Signal",
+           "TopicInfo", "euler_from_quaternion"]
+
 
 @dataclass
 class Signal:

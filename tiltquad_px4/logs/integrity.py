@@ -15,6 +15,8 @@ import numpy as np
 
 from tiltquad_px4.logs.flightlog import Integrity, TopicInfo
 
+__all__ = ["ULOG_MAGIC", "UlogScan", "check_times", "scan_ulog", "topic_inventory"]
+
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 #: ULog message types (ULog file format spec)
 _ULOG_TYPES = frozenset(b"BFIMPQALRDCSO")
@@ -111,6 +113,37 @@ def topic_inventory(scan: UlogScan, t0_us: int) -> list[TopicInfo]:
     return out
 
 
+def _flag_backwards(integrity: Integrity, name: str, tt: np.ndarray, t0_us: int) -> None:
+    """Flag a topic whose timestamps ``tt`` (us, file order) go backwards."""
+    d = np.diff(tt)
+    back = np.nonzero(d < 0)[0]
+    if back.size:
+        t_bad = (tt[int(back[0])] - t0_us) / 1e6
+        integrity.flag(
+            f"timestamps go backwards in {name} at {t_bad:.3f} s "
+            f"({back.size} time(s), by up to {-d.min() / 1e6:.3f} s)",
+            t_s=t_bad, corrupt=True)
+
+
+def _flag_stopped(integrity: Integrity, ends: dict[str, tuple[float, float]],
+                  t_end_s: float) -> None:
+    """Flag regular topics (name -> last sample s, period s) that stop well before the
+    others; note when all regular data ends well before the log's last timestamp."""
+    data_end = max(e for e, _ in ends.values())
+    late = t_end_s - data_end
+    if late > max(2.0, 0.05 * t_end_s):
+        integrity.notes.append(
+            f"regular data ends at {data_end:.3f} s but the log's last timestamp is "
+            f"{t_end_s:.3f} s (a few samples of other topics lie far beyond); "
+            f"analyses cover the data up to {data_end:.3f} s")
+    for name, (last, med) in sorted(ends.items(), key=lambda kv: kv[1][0]):
+        gap = data_end - last
+        if gap > max(2.0, 50 * med) and gap > 0.05 * data_end:
+            integrity.flag(
+                f"topic {name} stops at {last:.3f} s, {gap:.1f} s before the other data "
+                f"ends (it was logged every {med * 1e3:.0f} ms)", t_s=last, corrupt=True)
+
+
 def check_times(integrity: Integrity, scan_ids: np.ndarray, scan_times: np.ndarray,
                 names: dict[int, str], t0_us: int, t_end_s: float,
                 regular: frozenset[str] | None = None) -> None:
@@ -144,32 +177,11 @@ def check_times(integrity: Integrity, scan_ids: np.ndarray, scan_times: np.ndarr
         name = names.get(mid, str(mid))
         if c < 2:
             continue
-        d = np.diff(tt)
-        back = np.nonzero(d < 0)[0]
-        if back.size:
-            k = int(back[0])
-            t_bad = (tt[k] - t0_us) / 1e6
-            integrity.flag(
-                f"timestamps go backwards in {name} at {t_bad:.3f} s "
-                f"({back.size} time(s), by up to {-d.min() / 1e6:.3f} s)",
-                t_s=t_bad, corrupt=True)
+        _flag_backwards(integrity, name, tt, t0_us)
         if c < 50 or (regular is not None and name.split(".")[0] not in regular):
             continue
-        med = float(np.median(d)) / 1e6
+        med = float(np.median(np.diff(tt))) / 1e6
         if 0 < med <= 0.5:
             ends[name] = ((int(tt.max()) - t0_us) / 1e6, med)
-    if not ends:
-        return
-    data_end = max(e for e, _ in ends.values())
-    late = t_end_s - data_end
-    if late > max(2.0, 0.05 * t_end_s):
-        integrity.notes.append(
-            f"regular data ends at {data_end:.3f} s but the log's last timestamp is "
-            f"{t_end_s:.3f} s (a few samples of other topics lie far beyond); "
-            f"analyses cover the data up to {data_end:.3f} s")
-    for name, (last, med) in sorted(ends.items(), key=lambda kv: kv[1][0]):
-        gap = data_end - last
-        if gap > max(2.0, 50 * med) and gap > 0.05 * data_end:
-            integrity.flag(
-                f"topic {name} stops at {last:.3f} s, {gap:.1f} s before the other data "
-                f"ends (it was logged every {med * 1e3:.0f} ms)", t_s=last, corrupt=True)
+    if ends:
+        _flag_stopped(integrity, ends, t_end_s)
