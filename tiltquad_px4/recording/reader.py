@@ -230,6 +230,7 @@ def _stream(fh: IO[bytes], dec: _Decoder) -> None:
     from mcap.stream_reader import StreamReader, breakup_chunk
 
     rec = dec.rec
+    handlers = dec.handlers
     reader = StreamReader(fh, emit_chunks=True, record_size_limit=1 << 30)
     footer = data_end = False
     offset = 0
@@ -242,7 +243,9 @@ def _stream(fh: IO[bytes], dec: _Decoder) -> None:
                     rec.problems.append(f"damaged chunk at byte {offset}: {exc}")
                     break
                 for x in inner:
-                    dec.handle(x)
+                    h = handlers.get(type(x))
+                    if h is not None:
+                        h(x)
             else:
                 dec.handle(r)
             data_end |= isinstance(r, DataEnd)
