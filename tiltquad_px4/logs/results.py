@@ -36,6 +36,13 @@ def jsonable(obj: Any) -> Any:
     return obj
 
 
+class _Fields:
+    """A result whose JSON form is its fields in order."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
 def _intervals_s(intervals: list[tuple[float, float]]) -> float:
     return float(sum(b - a for a, b in intervals))
 
@@ -112,7 +119,7 @@ class AxisTracking:
 
 
 @dataclass
-class StepResult:
+class StepResult(_Fields):
     """The response to one step of the attitude setpoint (angles in ``unit``); see
     :func:`tiltquad_px4.sim.metrics.step_response`."""
 
@@ -128,12 +135,9 @@ class StepResult:
     unit: str
     window_end_s: float
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
 
 @dataclass
-class ActuatorStats:
+class ActuatorStats(_Fields):
     """PWM statistics of one output channel over the window; saturation is the fraction of
     samples within the tolerance of the lower or upper limit. None when it has no sample."""
 
@@ -153,20 +157,14 @@ class ActuatorStats:
     limits_source: str
     window: str
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
 
 @dataclass
-class MotorImbalance:
+class MotorImbalance(_Fields):
     """Mean PWM difference of two opposite motors, us and % of their mean above idle."""
 
     pair: tuple[str, str]
     mean_difference_us: float
     relative_pct: float | None
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 @dataclass
@@ -214,7 +212,7 @@ class SensorSpectrum:
 
 
 @dataclass
-class AngleError:
+class AngleError(_Fields):
     """Estimated angle against the simulation's truth, deg."""
 
     rmse_deg: float
@@ -222,12 +220,9 @@ class AngleError:
     max_abs_deg: float
     samples: int
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
 
 @dataclass
-class PositionError:
+class PositionError(_Fields):
     """Estimated position against the truth along one NED axis, m, after removing the
     origin offset ``offset_m``."""
 
@@ -236,9 +231,6 @@ class PositionError:
     max_abs_m: float
     offset_m: float
     samples: int
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 @dataclass
