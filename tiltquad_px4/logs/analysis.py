@@ -1,4 +1,5 @@
-"""Analyses of a :class:`~tiltquad_px4.logs.flightlog.FlightLog` into JSON-ready metrics.
+"""Analyses of a :class:`~tiltquad_px4.logs.flightlog.FlightLog` into the typed results of
+:mod:`tiltquad_px4.logs.results` (whose ``Analysis.to_dict`` is the JSON form).
 
 Segmentation (armed, in air, flight modes), attitude and rate tracking and step responses
 (with the shared :mod:`tiltquad_px4.sim.metrics`), actuator statistics, saturation, imbalance of
