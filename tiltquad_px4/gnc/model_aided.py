@@ -132,7 +132,10 @@ def _scalar_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, innov: float,
                    r: float) -> None:
     """In-place Kalman update with one scalar measurement."""
     n = x.shape[0]
-    PH = P @ H
+    PH = np.zeros(n)           # P H by loops: numba's @ compiles its BLAS path slowly
+    for i in range(n):
+        for j in range(n):
+            PH[i] += P[i, j] * H[j]
     s = r
     for i in range(n):
         s += H[i] * PH[i]
@@ -163,7 +166,14 @@ def _period(x: np.ndarray, P: np.ndarray, f_m: float, dt: float, y_acc: float,
     F[1, 3] = dt
     x[0] += x[1] * dt + 0.5 * a_up * dt * dt
     x[1] += a_up * dt
-    Pn = F @ P @ F.T
+    Pn = np.zeros((4, 4))      # F P F^T by loops (see _scalar_update)
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                for m in range(4):
+                    acc += F[i, k] * P[k, m] * F[j, m]
+            Pn[i, j] = acc
     qv = q[0] * dt
     Pn[0, 0] += qv * dt * dt / 3.0
     Pn[0, 1] += qv * dt / 2.0
@@ -171,7 +181,9 @@ def _period(x: np.ndarray, P: np.ndarray, f_m: float, dt: float, y_acc: float,
     Pn[1, 1] += qv
     Pn[2, 2] += q[1] * dt
     Pn[3, 3] += q[2] * dt
-    P[:, :] = Pn
+    for i in range(4):         # not P[:, :] = Pn: 2-D slice assignment takes ~10 s to compile
+        for j in range(4):
+            P[i, j] = Pn[i, j]
     H = np.zeros(4)
     H[2] = f_m
     H[3] = 1.0

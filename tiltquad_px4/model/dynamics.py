@@ -158,7 +158,7 @@ def _rotation(qw: float, qx: float, qy: float, qz: float, r: np.ndarray) -> None
     r[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True)
 def _rhs(x: np.ndarray, w_cmd: np.ndarray, a_tgt: np.ndarray, body: np.ndarray,
          rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, dx: np.ndarray) -> None:
     """State derivative: eqs. 2.5.10, 2.5.15, 2.5.17 (quaternion kinematics), 2.3.4, 2.3.5."""
