@@ -9,6 +9,7 @@ outputs.  The LQR acts on PWM deviations [us] because the thesis' B is per us of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -286,6 +287,8 @@ class CascadeGains:
     Attitude: rate setpoint = att_p * (quaternion attitude error) [1/s], limited to rate_max.
     Rate: normalised torque = rate_p e + rate_i int(e) - rate_d d(rate)/dt, each axis in [-1, 1].
     Altitude: vz setpoint = z_p (z_sp - z); thrust = hover + vz_p e_vz + vz_i int(e_vz).
+    Position mode: velocity setpoint = pos_p (p_sp - p) [1/s], limited to vel_max; NED
+    acceleration = vel_p e_v + vel_i int(e_v) - vel_d dv/dt [1/s, 1/s^2, -]; tilt <= tilt_max.
     """
 
     att_p: tuple[float, float, float] = (3.0, 3.0, 3.0)
@@ -299,6 +302,14 @@ class CascadeGains:
     vz_i: float = 0.03
     vz_max: float = 2.0
     hover_thrust: float = 0.5
+    # position mode (PX4 mc_pos_control: MPC_XY_P, MPC_XY_VEL_*_ACC, MPC_Z_P, MPC_Z_VEL_*_ACC)
+    pos_p: tuple[float, float, float] = (0.95, 0.95, 1.0)
+    vel_p: tuple[float, float, float] = (1.8, 1.8, 4.0)
+    vel_i: tuple[float, float, float] = (0.4, 0.4, 2.0)
+    vel_d: tuple[float, float, float] = (0.2, 0.2, 0.0)
+    vel_max: tuple[float, float, float] = (2.0, 2.0, 1.0)
+    acc_int_limit: float = 3.0
+    tilt_max_deg: float = 25.0
 
 
 def quaternion_error(q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
@@ -334,6 +345,46 @@ class CascadeController:
         self._rate_int = np.zeros(3)
         self._last_rates: np.ndarray | None = None
         self._vz_int = 0.0
+        self._acc_int = np.zeros(3)
+        self._last_vel: np.ndarray | None = None
+
+    def position(self, pos: np.ndarray, vel: np.ndarray, pos_sp: np.ndarray, yaw_sp: float,
+                 gravity: float, dt: float) -> tuple[np.ndarray, float]:
+        """Attitude setpoint (quaternion) and thrust [0, 1] holding ``pos_sp`` (NED, m).
+
+        PX4 mc_pos_control (PositionControl): position P -> velocity PID -> NED acceleration
+        -> body z axis along the wanted specific force, tilt limited; collective thrust scales
+        the hover thrust by |specific force| / g (PX4's MPC_THR_HOVER mapping).
+        """
+        g = self.g
+        vel = np.asarray(vel, dtype=float)
+        vel_max = np.asarray(g.vel_max, dtype=float)
+        vel_sp = np.clip(np.asarray(g.pos_p) * (np.asarray(pos_sp, dtype=float) - pos),
+                         -vel_max, vel_max)
+        e = vel_sp - vel
+        dv = np.zeros(3) if self._last_vel is None else (vel - self._last_vel) / dt
+        self._last_vel = vel.copy()
+        acc = np.asarray(g.vel_p) * e + self._acc_int - np.asarray(g.vel_d) * dv
+        lim = g.acc_int_limit
+        self._acc_int = np.clip(self._acc_int + np.asarray(g.vel_i) * e * dt, -lim, lim)
+        f = acc - np.array([0.0, 0.0, gravity])          # wanted specific force, NED
+        f[2] = min(f[2], -0.1 * gravity)
+        horiz = math.hypot(f[0], f[1])
+        h_max = -f[2] * math.tan(math.radians(g.tilt_max_deg))
+        if horiz > h_max:
+            f[0:2] *= h_max / horiz
+        # the body z axis (down) is -f / |f|; in the heading frame it gives roll and pitch
+        cy, sy = math.cos(yaw_sp), math.sin(yaw_sp)
+        zx = -(cy * f[0] + sy * f[1])
+        zy = -(-sy * f[0] + cy * f[1])
+        zz = -f[2]
+        n = math.sqrt(zx * zx + zy * zy + zz * zz)
+        roll = math.asin(max(-1.0, min(1.0, -zy / n)))
+        pitch = math.atan2(zx, zz)
+        thrust = float(np.clip(g.hover_thrust * n / gravity, 0.0, 1.0))
+        from tiltquad_px4.model.dynamics import quaternion_from_euler  # numba only when flown
+
+        return quaternion_from_euler(roll, pitch, yaw_sp), thrust
 
     def attitude(self, q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
         """Body rate setpoint [rad/s] from the attitude error (PX4 AttitudeControl)."""

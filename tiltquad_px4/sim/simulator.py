@@ -213,6 +213,8 @@ class Simulation:
         if mixer is not None and hasattr(mixer, "hover_thrust"):
             gains = dataclasses.replace(gains, hover_thrust=mixer.hover_thrust(self.trim_pwm))
         self.cascade = CascadeController(gains)
+        self.cascade_position_mode = not any(st.signal in ("roll", "pitch")
+                                             for st in scenario.steps)
         self.sensors = SensorSuite.from_vehicle(v, self.rng, home_altitude=config.home_altitude)
         self.plant = Plant(v, dt=1.0 / config.plant_rate)
 
@@ -422,6 +424,8 @@ class Simulation:
                 else:
                     pwm = self._cascade_step(x_est, ref, tick_dt, tick % n_alt == 0,
                                              n_alt * tick_dt)
+                    if dbc is not None:       # the same servo output stage as the LQR's
+                        pwm[v.n_motors:] = dbc(pwm[v.n_motors:])
                 tick += 1
                 emit("/estimate/state", t, _state_msg(x_est))
                 emit("/estimate/thesis", t, {
@@ -475,9 +479,12 @@ class Simulation:
         c = self.cascade
         q = quaternion_from_euler(*x_est[6:9])
         q_sp = quaternion_from_euler(ref["roll"], ref["pitch"], ref["yaw"])
+        if self.cascade_position_mode:     # PX4 position mode; attitude steps fly altitude mode
+            q_sp, self._thrust = c.position(x_est[9:12], x_est[3:6], (ref["x"], ref["y"],
+                                            ref["z"]), ref["yaw"], self.vehicle.gravity, dt)
         rates_sp = c.attitude(q, q_sp)
         torque = c.rates(x_est[0:3], rates_sp, dt)
-        if alt_tick or not hasattr(self, "_thrust"):
+        if not self.cascade_position_mode and (alt_tick or not hasattr(self, "_thrust")):
             tilt = math.cos(x_est[6]) * math.cos(x_est[7])
             self._thrust = c.thrust(x_est[11], x_est[5], ref["z"], tilt, alt_dt)
         cmd = np.array([torque[0], torque[1], torque[2], self._thrust])
