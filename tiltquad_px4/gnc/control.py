@@ -281,14 +281,31 @@ def loop_margins(design: LqrDesign, actuator_names: list[str],
 # --------------------------------------------------------------------------- PX4-style cascade
 
 @dataclass(frozen=True)
+class PositionGains:
+    """PX4 mc_pos_control's gains (MPC_XY_P, MPC_XY_VEL_*_ACC, MPC_Z_P, MPC_Z_VEL_*_ACC).
+
+    Per NED axis (x, y, z): velocity setpoint = p (p_sp - p) [1/s], limited to vel_max [m/s];
+    acceleration = vel_p e_v + vel_i int(e_v) - vel_d dv/dt [1/s, 1/s^2, -], the integral
+    limited to acc_int_limit [m/s^2]; the tilt of the thrust to tilt_max_deg.
+    """
+
+    tilt_max_deg: float = 25.0
+    acc_int_limit: float = 3.0
+    p: tuple[float, float, float] = (0.95, 0.95, 1.0)
+    vel_max: tuple[float, float, float] = (2.0, 2.0, 1.0)
+    vel_p: tuple[float, float, float] = (1.8, 1.8, 4.0)
+    vel_i: tuple[float, float, float] = (0.4, 0.4, 2.0)
+    vel_d: tuple[float, float, float] = (0.2, 0.2, 0.0)
+
+
+@dataclass(frozen=True)
 class CascadeGains:
     """Gains of the PX4-style cascade (names follow PX4's MC_* parameters).
 
     Attitude: rate setpoint = att_p * (quaternion attitude error) [1/s], limited to rate_max.
     Rate: normalised torque = rate_p e + rate_i int(e) - rate_d d(rate)/dt, each axis in [-1, 1].
     Altitude: vz setpoint = z_p (z_sp - z); thrust = hover + vz_p e_vz + vz_i int(e_vz).
-    Position mode: velocity setpoint = pos_p (p_sp - p) [1/s], limited to vel_max; NED
-    acceleration = vel_p e_v + vel_i int(e_v) - vel_d dv/dt [1/s, 1/s^2, -]; tilt <= tilt_max.
+    Position mode: :class:`PositionGains`.
     """
 
     att_p: tuple[float, float, float] = (3.0, 3.0, 3.0)
@@ -302,14 +319,7 @@ class CascadeGains:
     vz_i: float = 0.03
     vz_max: float = 2.0
     hover_thrust: float = 0.5
-    # position mode (PX4 mc_pos_control: MPC_XY_P, MPC_XY_VEL_*_ACC, MPC_Z_P, MPC_Z_VEL_*_ACC)
-    pos_p: tuple[float, float, float] = (0.95, 0.95, 1.0)
-    vel_p: tuple[float, float, float] = (1.8, 1.8, 4.0)
-    vel_i: tuple[float, float, float] = (0.4, 0.4, 2.0)
-    vel_d: tuple[float, float, float] = (0.2, 0.2, 0.0)
-    vel_max: tuple[float, float, float] = (2.0, 2.0, 1.0)
-    acc_int_limit: float = 3.0
-    tilt_max_deg: float = 25.0
+    position: PositionGains = field(default_factory=PositionGains)
 
 
 def quaternion_error(q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
@@ -356,10 +366,10 @@ class CascadeController:
         -> body z axis along the wanted specific force, tilt limited; collective thrust scales
         the hover thrust by |specific force| / g (PX4's MPC_THR_HOVER mapping).
         """
-        g = self.g
+        g = self.g.position
         vel = np.asarray(vel, dtype=float)
         vel_max = np.asarray(g.vel_max, dtype=float)
-        vel_sp = np.clip(np.asarray(g.pos_p) * (np.asarray(pos_sp, dtype=float) - pos),
+        vel_sp = np.clip(np.asarray(g.p) * (np.asarray(pos_sp, dtype=float) - pos),
                          -vel_max, vel_max)
         e = vel_sp - vel
         dv = np.zeros(3) if self._last_vel is None else (vel - self._last_vel) / dt
@@ -381,7 +391,7 @@ class CascadeController:
         n = math.sqrt(zx * zx + zy * zy + zz * zz)
         roll = math.asin(max(-1.0, min(1.0, -zy / n)))
         pitch = math.atan2(zx, zz)
-        thrust = float(np.clip(g.hover_thrust * n / gravity, 0.0, 1.0))
+        thrust = float(np.clip(self.g.hover_thrust * n / gravity, 0.0, 1.0))
         from tiltquad_px4.model.dynamics import quaternion_from_euler  # numba only when flown
 
         return quaternion_from_euler(roll, pitch, yaw_sp), thrust
