@@ -14,7 +14,8 @@ def register(sub: Any) -> None:
         "demo", help="generate the PX4 files, run the thesis scenarios, compare with the thesis",
         description="Generate the mixers and airframes, run every built-in scenario (thesis "
                     "figs. 4.1-4.11, section 5.3) and the estimation scenario over several "
-                    "seeds, fly the attitude steps through the generated mixer, and write MCAP "
+                    "seeds, fly the flight test (section 5.3) in position mode through the "
+                    "generated mixer, and write MCAP "
                     "files, PNG plots, index.html, table.md (thesis target / thesis result / "
                     "ours) and summary.json into the output folder.")
     p.add_argument("--out", default="tiltquad-demo", metavar="DIR",
@@ -35,5 +36,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise UserError(f"--jobs: must be >= 1, got {args.jobs}")
     summary = run_demo(args.out, args.vehicle, seeds=args.seeds, jobs=args.jobs)
     print(table_markdown(summary["table"]))
+    for r in summary["table"]:
+        if not r["pass"]:
+            print(f"fails: {r['quantity']}: {r['reason']}")
     print(f"\n{summary['passed']} of {summary['rows']} rows pass; open {args.out}/index.html")
     return 0

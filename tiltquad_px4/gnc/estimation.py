@@ -45,6 +45,12 @@ class ThesisAttitudeEkf:
     y = [a_x, a_y, g_x, g_y, g_z, roll_mag, pitch_mag, compass] (eq. 4.4.13) with the compass
     value the body-y magnetometer component over the horizontal field strength (-sin(yaw) for a
     level vehicle, the output trim of Algorithm 1).
+
+    The compass output is ambiguous, and this is Algorithm 1's, not a wrap: -sin(psi) is the
+    same for psi and 180 deg - psi, and its linearisation C(8, 3) = -cos(psi) vanishes at
+    +-90 deg.  With Q_psi = 5 rad^2 against R = 0.029 (eq. 4.4.14) the filter follows the
+    compass rather than the gyro, so a fast turn through -90 deg is folded back: a 360 deg turn
+    at 200 deg/s (section 5.3) ends at 180 deg.
     """
 
     def __init__(self, dt: float, gravity: float, field_ned: np.ndarray,
