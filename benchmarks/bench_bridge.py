@@ -202,7 +202,7 @@ def same_thread(v, sim_s: float) -> dict:
     hook and left out.
     """
     from sitl_bridge.link import mavlink2
-    from sitl_bridge.server import Bridge, _Session
+    from sitl_bridge.server import Bridge, Session
 
     srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     srv.bind(("127.0.0.1", 0))
@@ -217,7 +217,7 @@ def same_thread(v, sim_s: float) -> dict:
     t_engage_us = 1_000_000
     clock = {"peer_s": 0.0, "cpu0": None, "steps0": 0}
 
-    class PeerInThread(_Session):
+    class PeerInThread(Session):
         def _send(self, data: bytes) -> None:
             super()._send(data)
             if self.t_us < t_engage_us:                  # PX4 not answering yet

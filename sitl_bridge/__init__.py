@@ -9,7 +9,7 @@ HIL_ACTUATOR_CONTROLS to the plant and keeps lockstep with PX4.  See
 from sitl_bridge.config import LISBON_LAB, BridgeConfig, Home
 from sitl_bridge.lockstep import LockstepPolicy, LockstepStall
 from sitl_bridge.outputs import ActuatorCommands, OutputMap
-from sitl_bridge.server import Bridge, SessionSummary
+from sitl_bridge.server import Bridge, Session, SessionSummary
 
 __all__ = ["LISBON_LAB", "ActuatorCommands", "Bridge", "BridgeConfig", "Home",
-           "LockstepPolicy", "LockstepStall", "OutputMap", "SessionSummary"]
+           "LockstepPolicy", "LockstepStall", "OutputMap", "Session", "SessionSummary"]

@@ -2,12 +2,29 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from tiltquad_px4.errors import UserError
 
+__all__ = ["LISBON_LAB", "BridgeConfig", "Home", "check_number"]
+
 #: the thesis' laboratory, IST Lisbon (latitude N, longitude E, altitude m AMSL, approximate)
 LISBON_LAB = (38.737, -9.139, 100.0)
+
+
+def check_number(option: str, value: float | None, *, above: float | None = None,
+                 at_least: float | None = None) -> None:
+    """Refuse a non-finite ``value`` of command-line ``option`` (None passes), or one not
+    ``> above`` / ``>= at_least``, with a :class:`UserError` naming the option."""
+    if value is None:
+        return
+    if not math.isfinite(value):
+        raise UserError(f"{option} {value}: not a finite number")
+    if above is not None and not value > above:
+        raise UserError(f"{option} {value:g}: must be > {above:g}")
+    if at_least is not None and not value >= at_least:
+        raise UserError(f"{option} {value:g}: must be >= {at_least:g}")
 
 
 @dataclass(frozen=True)
@@ -133,6 +150,14 @@ class BridgeConfig:
         def bad(name: str, why: str) -> None:
             raise UserError(f"bridge option {name}: {why}")
 
+        for name in ("sensor_rate_hz", "plant_dt", "speed", "free_run_speed", "free_run_max_s",
+                     "stall_timeout_s", "gps_correlation_time_s", "gps_fix_delay_s"):
+            if not math.isfinite(getattr(self, name)):
+                bad(name, f"{getattr(self, name)} is not a finite number")
+        for name in ("duration_s", "gps_rate_hz"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                bad(name, f"{value} is not a finite number > 0")
         if not 0 <= self.instance <= 100:
             bad("instance", f"{self.instance} is outside 0..100")
         if self.port == 0:
@@ -167,8 +192,6 @@ class BridgeConfig:
             bad("record_every", "must be >= 1")
         if not self.gps_correlation_time_s >= 0:
             bad("gps_correlation_time_s", "must be >= 0 (0: white noise)")
-        if self.duration_s is not None and self.duration_s <= 0:
-            bad("duration_s", "must be > 0")
 
     @property
     def sensor_period_s(self) -> float:

@@ -27,6 +27,8 @@ from sitl_bridge.link import (
 from tiltquad_px4.model.dynamics import ned_to_body
 from tiltquad_px4.model.sensors import SensorSuite, altitude_from_pressure, ned_to_geodetic
 
+__all__ = ["GPS_UTC_START_US", "Schedule", "SensorFeed", "SensorSample"]
+
 #: UTC time of simulated time zero in HIL_GPS (PX4 stores it as time_utc_usec): 2026-01-01
 GPS_UTC_START_US = 1_767_225_600_000_000
 

@@ -27,6 +27,10 @@ from typing import Any
 
 from sitl_bridge.maneuvers import Maneuver
 
+__all__ = ["HOLD_KV", "HOLD_TILT_MAX", "LANDED_ON_GROUND", "PX4_MODES", "PX4_MODE_HOLD",
+           "PX4_MODE_OFFBOARD", "FlightError", "FlightReport", "FlightState",
+           "PymavlinkClient", "fly", "hold_tilt"]
+
 os.environ.setdefault("MAVLINK20", "1")
 
 #: PX4 custom modes (main << 16 | sub << 24)
@@ -288,32 +292,69 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = None,
-        wall_timeout_s: float = 600.0, alive: Callable[[], bool] | None = None
-        ) -> FlightReport:
-    """Fly ``maneuver`` with ``client``; returns the report (raises FlightError on failure).
+@dataclass
+class _Watch:
+    """The flight's guards: the wall-clock end, and whether PX4 and the bridge still run."""
 
-    ``alive`` (optional) is polled while waiting: False (PX4 or the bridge died) fails fast.
-    """
-    say = progress or (lambda m: None)
-    rep = FlightReport(maneuver.name, client.name)
-    s = client.state
-    wall_end = time.monotonic() + wall_timeout_s
+    client: Any
+    wall_end: float
+    wall_timeout_s: float
+    alive: Callable[[], bool] | None = None
 
-    def wait(pred: Callable[[], bool], sim_s: float, what: str) -> None:
+    def pump(self, what: str, timeout_s: float = 0.02) -> None:
+        """Check the guards (FlightError naming phase ``what``), then read telemetry."""
+        if time.monotonic() > self.wall_end:
+            raise FlightError(f"{what}: wall-clock limit of {self.wall_timeout_s:g} s reached")
+        if self.alive is not None and not self.alive():
+            raise FlightError(f"{what}: PX4 or the bridge exited")
+        self.client.pump(timeout_s)
+
+    def wait(self, pred: Callable[[], bool], sim_s: float, what: str) -> None:
+        """Pump until ``pred()``; FlightError after ``sim_s`` of simulated time."""
+        s = self.client.state
         t_end = s.sim_time_s + sim_s
         while not pred():
             if s.sim_time_s > t_end:
                 raise FlightError(f"{what}: not within {sim_s:g} s of simulated time "
                                   f"(last messages: {'; '.join(s.messages[-3:]) or 'none'})")
-            if time.monotonic() > wall_end:
-                raise FlightError(f"{what}: wall-clock limit of {wall_timeout_s:g} s reached")
-            if alive is not None and not alive():
-                raise FlightError(f"{what}: PX4 or the bridge exited")
-            client.pump(0.02)
+            self.pump(what)
 
+
+def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = None,
+        wall_timeout_s: float = 600.0, alive: Callable[[], bool] | None = None
+        ) -> FlightReport:
+    """Fly ``maneuver`` with ``client``; returns the report (raises FlightError on failure).
+
+    ``alive`` (optional) is polled whenever telemetry is read: False (PX4 or the bridge
+    died) fails at once, as does the wall-clock limit ``wall_timeout_s``.
+    """
+    say = progress or (lambda m: None)
+    rep = FlightReport(maneuver.name, client.name)
+    w = _Watch(client, time.monotonic() + wall_timeout_s, wall_timeout_s, alive)
+    hover_thrust = _arm(w, maneuver, rep, say)
+    _take_off(w, maneuver, rep, say)
+    _hover(w, maneuver, rep, say)
+    if maneuver.steps:
+        _offboard_steps(w, maneuver, hover_thrust, rep, say)
+    say("landing")
+    if not client.land():
+        raise FlightError("land refused")
+    s = client.state
+    rep.phases["land"] = s.sim_time_s
+    w.wait(lambda: not s.armed, 60.0, "landing and disarm")
+    rep.phases["disarmed"] = s.sim_time_s
+    rep.landed = True
+    rep.messages = list(s.messages)
+    say(f"landed and disarmed at simulated t = {s.sim_time_s:.1f} s")
+    return rep
+
+
+def _arm(w: _Watch, maneuver: Maneuver, rep: FlightReport, say) -> float:
+    """Wait for a healthy estimate and a home, set the take-off altitude, arm; returns
+    PX4's hover thrust (MPC_THR_HOVER, 0.5 if unknown)."""
+    client, s = w.client, w.client.state
     say("waiting for a healthy estimate and a home position")
-    wait(lambda: s.healthy and s.home, 120.0, "healthy estimate")
+    w.wait(lambda: s.healthy and s.home, 120.0, "healthy estimate")
     rep.phases["healthy"] = s.sim_time_s
     hover_thrust = client.get_param("MPC_THR_HOVER") or 0.5
     client.set_param("MIS_TAKEOFF_ALT", maneuver.takeoff_alt_m)
@@ -321,34 +362,42 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
     for _ in range(5):
         if client.arm():
             break
-        client.pump(0.5)
+        w.pump("arming", 0.5)
     else:
         raise FlightError(f"arming refused: {'; '.join(s.messages[-3:])}")
     rep.phases["armed"] = s.sim_time_s
     s.down_at_arming_m = s.down_m
-    if not client.takeoff(maneuver.takeoff_alt_m):
+    return hover_thrust
+
+
+def _take_off(w: _Watch, maneuver: Maneuver, rep: FlightReport, say) -> None:
+    s = w.client.state
+    if not w.client.takeoff(maneuver.takeoff_alt_m):
         raise FlightError("take-off refused")
     say(f"taking off to {maneuver.takeoff_alt_m:g} m")
     t_cmd = s.sim_time_s
     # done when within 0.15 m of the altitude above home; PX4 may switch to hold below it
     # and climb the rest slowly (hover thrust still being estimated): accept hold after 15 s
-    wait(lambda: abs(s.height_m - maneuver.takeoff_alt_m) < 0.15
-         or (s.mode == "hold" and s.sim_time_s - t_cmd > 15.0), 40.0, "take-off")
-    wait(lambda: abs(s.vz_m_s) < 0.2, 10.0, "settling after take-off")
+    w.wait(lambda: abs(s.height_m - maneuver.takeoff_alt_m) < 0.15
+           or (s.mode == "hold" and s.sim_time_s - t_cmd > 15.0), 40.0, "take-off")
+    w.wait(lambda: abs(s.vz_m_s) < 0.2, 10.0, "settling after take-off")
     rep.phases["takeoff_done"] = s.sim_time_s
-    # hover in hold
+
+
+def _hover(w: _Watch, maneuver: Maneuver, rep: FlightReport, say) -> None:
+    """Hover in hold for the manoeuvre's hover time, noting the altitude error, the drift
+    and how far PX4 moved its home altitude."""
+    s = w.client.state
     t0 = s.sim_time_s
     n0, e0 = s.north_m, s.east_m
     alt_err = drift = home_shift = 0.0
     say(f"hovering {maneuver.hover_s:g} s")
     while s.sim_time_s - t0 < maneuver.hover_s:
-        client.pump(0.02)
+        w.pump("hover")
         if s.sim_time_s - t0 > 1.0:           # PX4 finishes the take-off manoeuvre first
             alt_err = max(alt_err, abs(s.height_m - maneuver.takeoff_alt_m))
             home_shift = max(home_shift, abs(s.relative_alt_m - s.height_m))
             drift = max(drift, math.hypot(s.north_m - n0, s.east_m - e0))
-        if time.monotonic() > wall_end:
-            raise FlightError("hover: wall-clock limit reached")
     rep.hover_altitude_error_max_m = alt_err
     rep.hover_home_shift_max_m = home_shift
     if home_shift > 0.5:
@@ -357,18 +406,6 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
             "height")
     rep.hover_horizontal_drift_max_m = drift
     rep.phases["hover_done"] = s.sim_time_s
-    if maneuver.steps:
-        _offboard_steps(client, maneuver, hover_thrust, rep, say, wall_end)
-    say("landing")
-    if not client.land():
-        raise FlightError("land refused")
-    rep.phases["land"] = s.sim_time_s
-    wait(lambda: not s.armed, 60.0, "landing and disarm")
-    rep.phases["disarmed"] = s.sim_time_s
-    rep.landed = True
-    rep.messages = list(s.messages)
-    say(f"landed and disarmed at simulated t = {s.sim_time_s:.1f} s")
-    return rep
 
 
 #: the script's velocity hold in offboard (hold steps, settling): gain (1/s), tilt limit
@@ -392,55 +429,51 @@ def hold_tilt(vn: float, ve: float, yaw: float, g: float = 9.81) -> tuple[float,
             max(-lim, min(lim, -math.atan2(fwd, g))))
 
 
-def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: FlightReport,
-                    say, wall_end: float) -> None:
-    s = client.state
-    alt_ref = maneuver.takeoff_alt_m
+class _AltitudeHold:
+    """The script's altitude hold through the thrust set-point in attitude offboard: PID on
+    the local height, scaled by the hover thrust and the tilt."""
+
+    def __init__(self, state: FlightState, alt_ref_m: float, hover_thrust: float) -> None:
+        self.s = state
+        self.alt_ref_m = alt_ref_m
+        self.hover_thrust = hover_thrust
+        self.integ = 0.0
+        self.last_t = state.sim_time_s
+
+    def thrust(self, roll: float, pitch: float) -> float:
+        s = self.s
+        dt = max(0.0, min(s.sim_time_s - self.last_t, 0.1))
+        self.last_t = s.sim_time_s
+        err = self.alt_ref_m - s.height_m
+        self.integ = max(-2.0, min(2.0, self.integ + err * dt))
+        acc = 2.0 * err - 2.5 * (-s.vz_m_s) + 0.6 * self.integ         # m/s^2 up
+        tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
+        return max(0.05, min(0.95, self.hover_thrust * (1.0 + acc / 9.81) / tilt))
+
+
+def _offboard_steps(w: _Watch, maneuver: Maneuver, hover_thrust: float, rep: FlightReport,
+                    say) -> None:
+    client, s = w.client, w.client.state
     yaw0 = s.yaw
     n0, e0 = s.north_m, s.east_m          # where the steps begin (the excursion's origin)
-    integ = 0.0
-    last_t = s.sim_time_s
-
-    def thrust_for(roll: float, pitch: float) -> float:
-        nonlocal integ, last_t
-        dt = max(0.0, min(s.sim_time_s - last_t, 0.1))
-        last_t = s.sim_time_s
-        err = alt_ref - s.height_m
-        integ = max(-2.0, min(2.0, integ + err * dt))
-        acc = 2.0 * err - 2.5 * (-s.vz_m_s) + 0.6 * integ         # m/s^2 up
-        tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
-        return max(0.05, min(0.95, hover_thrust * (1.0 + acc / 9.81) / tilt))
-
-    def send(roll: float, pitch: float, yaw: float) -> None:
-        client.set_attitude(roll, pitch, yaw, thrust_for(roll, pitch))
-
-    # without RC, PX4 treats OFFBOARD as "no manual control" (v1.13 then stays in hold):
-    # COM_RCL_EXCEPT bit 2 exempts offboard from the RC-loss failsafe
-    if not client.set_param_int("COM_RCL_EXCEPT", 4):
-        say("note: COM_RCL_EXCEPT not confirmed (PX4 may refuse OFFBOARD without RC)")
-    for _ in range(10):                      # PX4 needs setpoints before OFFBOARD
-        send(0.0, 0.0, yaw0)
-        client.pump(0.02)
-    if not client.start_offboard():
-        raise FlightError(f"OFFBOARD refused: {'; '.join(s.messages[-3:])}")
-    rep.phases["offboard"] = s.sim_time_s
-    say("offboard attitude steps")
+    hold = _AltitudeHold(s, maneuver.takeoff_alt_m, hover_thrust)
     excursion = 0.0
 
-    def fly_for(duration_s: float, roll: float, pitch: float, yaw: float, hold: bool) -> None:
-        """Stream one set-point (``hold``: roll/pitch from :func:`hold_tilt`) for
+    def fly_for(duration_s: float, roll: float, pitch: float, yaw: float, brake: bool) -> None:
+        """Stream one set-point (``brake``: roll/pitch from :func:`hold_tilt`) for
         ``duration_s`` simulated seconds, noting how far the vehicle goes."""
         nonlocal excursion
         t_start = s.sim_time_s
         while s.sim_time_s - t_start < duration_s:
-            if hold:
+            if brake:
                 roll, pitch = hold_tilt(s.vn_m_s, s.ve_m_s, yaw)
-            send(roll, pitch, yaw)
-            client.pump(0.02)
+            client.set_attitude(roll, pitch, yaw, hold.thrust(roll, pitch))
+            w.pump("offboard")
             excursion = max(excursion, math.hypot(s.north_m - n0, s.east_m - e0))
-            if time.monotonic() > wall_end:
-                raise FlightError("offboard: wall-clock limit reached")
 
+    _start_offboard(w, lambda: client.set_attitude(0.0, 0.0, yaw0, hold.thrust(0.0, 0.0)), say)
+    rep.phases["offboard"] = s.sim_time_s
+    say("offboard attitude steps")
     for i, step in enumerate(maneuver.steps):
         y = _wrap(yaw0 + math.radians(step.yaw_deg))
         fly_for(step.duration_s, math.radians(step.roll_deg), math.radians(step.pitch_deg), y,
@@ -456,3 +489,17 @@ def _offboard_steps(client, maneuver: Maneuver, hover_thrust: float, rep: Flight
     if not client.stop_offboard():
         raise FlightError("leaving OFFBOARD refused")
     rep.phases["offboard_done"] = s.sim_time_s
+
+
+def _start_offboard(w: _Watch, send_level: Callable[[], None], say) -> None:
+    """Exempt offboard from the RC-loss failsafe, stream set-points, switch to OFFBOARD."""
+    client = w.client
+    # without RC, PX4 treats OFFBOARD as "no manual control" (v1.13 then stays in hold):
+    # COM_RCL_EXCEPT bit 2 exempts offboard from the RC-loss failsafe
+    if not client.set_param_int("COM_RCL_EXCEPT", 4):
+        say("note: COM_RCL_EXCEPT not confirmed (PX4 may refuse OFFBOARD without RC)")
+    for _ in range(10):                      # PX4 needs setpoints before OFFBOARD
+        send_level()
+        w.pump("offboard set-points")
+    if not client.start_offboard():
+        raise FlightError(f"OFFBOARD refused: {'; '.join(client.state.messages[-3:])}")

@@ -21,6 +21,8 @@ import time
 
 from sitl_bridge.flight import FlightError, FlightState
 
+__all__ = ["MavsdkClient", "mavsdk_available"]
+
 
 def mavsdk_available() -> bool:
     """True when the gRPC MAVSDK package (``mavsdk_grpc``) can be imported."""

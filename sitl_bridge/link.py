@@ -20,6 +20,12 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+__all__ = ["ACCEL_FIELDS", "BARO_FIELDS", "CMD_SET_MESSAGE_INTERVAL",
+           "DIFF_PRESSURE_FIELDS", "GYRO_FIELDS", "MAG_FIELDS", "MODE_ARMED",
+           "MSG_COMMAND_LONG", "MSG_HEARTBEAT", "MSG_HIL_ACTUATOR_CONTROLS",
+           "MSG_HIL_GPS", "MSG_HIL_SENSOR", "MSG_HIL_STATE_QUATERNION", "RESET_FIELDS",
+           "LinkCounters", "MavlinkLink", "mavlink2"]
+
 #: HIL_SENSOR ``fields_updated`` groups that PX4 tests as ``(flags & G) == G``
 ACCEL_FIELDS = 1 | 2 | 4
 GYRO_FIELDS = 8 | 16 | 32

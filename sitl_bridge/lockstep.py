@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+__all__ = ["LockstepPolicy", "LockstepStall"]
+
 
 class LockstepStall(RuntimeError):
     """No actuator message within the stall timeout while one was due."""

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 from tiltquad_px4.errors import UserError
 
+__all__ = ["MANEUVERS", "AttitudeStep", "Maneuver", "get_maneuver"]
+
 
 @dataclass(frozen=True)
 class AttitudeStep:

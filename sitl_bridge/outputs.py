@@ -28,6 +28,9 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 
+__all__ = ["N_CONTROLS", "ActuatorCommands", "ControlCounters", "OutputMap",
+           "airframe_mixer"]
+
 #: number of controls[] in HIL_ACTUATOR_CONTROLS
 N_CONTROLS = 16
 #: PX4 output functions (src/lib/mixer_module/output_functions.yaml)
@@ -110,6 +113,9 @@ class OutputMap:
         path = Path(path)
         try:
             text = path.read_text()
+        except UnicodeDecodeError:
+            raise UserError(f"--airframe {path}: not a text file (a PX4 airframe is a shell "
+                            f"script)") from None
         except OSError as exc:
             raise UserError(f"{path}: cannot read airframe: {exc.strerror}") from exc
         funcs: dict[int, tuple[int, int]] = {}     # channel -> (function, line)

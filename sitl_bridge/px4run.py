@@ -22,6 +22,10 @@ from pathlib import Path
 from sitl_bridge.outputs import airframe_mixer
 from tiltquad_px4.errors import UserError
 
+__all__ = ["NETNS_ENV", "ULOG_NAME", "Airframe", "Px4Build", "collect_ulogs", "exit_status",
+           "netns_available", "netns_command", "prepare_workdir", "px4_command",
+           "px4_environment", "stop_process", "wait_for_file"]
+
 #: environment variable set inside the private network namespace
 NETNS_ENV = "TILTQUAD_SITL_NETNS"
 _AIRFRAME_NAME = re.compile(r"^(\d+)_([A-Za-z0-9_.-]+)$")
@@ -40,13 +44,13 @@ class Px4Build:
         p = Path(path).expanduser()
         if not p.exists():
             raise UserError(f"--px4 {path}: no such file or folder")
-        binary = p / "bin" / "px4" if p.is_dir() else p
+        binary = Path(os.path.abspath(p / "bin" / "px4" if p.is_dir() else p))
         if not binary.is_file():
             raise UserError(f"--px4 {path}: no bin/px4 here; give a PX4 SITL build folder "
                             f"(e.g. PX4-Autopilot/build/px4_sitl_default) or its bin/px4")
         if not os.access(binary, os.X_OK):
             raise UserError(f"--px4 {binary}: not executable")
-        etc = Path(os.path.abspath(binary)).parent.parent / "etc"
+        etc = binary.parent.parent / "etc"
         if not (etc / "init.d-posix").is_dir():
             raise UserError(f"--px4 {path}: {etc}/init.d-posix is missing; is this a SITL build "
                             f"folder (make px4_sitl)?")
@@ -76,7 +80,14 @@ class Airframe:
         if not m:
             raise UserError(f"--airframe {p}: PX4 airframe files are named NNNNN_model "
                             f"(number = SYS_AUTOSTART), e.g. 22100_tiltquad_aliv3")
-        return cls(p, int(m[1]), m[2], airframe_mixer(p.read_text()))
+        try:
+            text = p.read_text()
+        except UnicodeDecodeError:
+            raise UserError(f"--airframe {p}: not a text file (a PX4 airframe is a shell "
+                            f"script)") from None
+        except OSError as exc:
+            raise UserError(f"--airframe {p}: cannot read: {exc.strerror}") from exc
+        return cls(p, int(m[1]), m[2], airframe_mixer(text))
 
 
 def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,
@@ -167,7 +178,8 @@ def netns_command(prefix: list[str], argv: list[str]) -> list[str]:
 
 def stop_process(proc: subprocess.Popen, name: str, timeout_s: float = 10.0,
                  progress=None) -> int | None:
-    """SIGINT (PX4 shuts down and closes its log), then SIGTERM, then SIGKILL."""
+    """SIGINT (PX4 shuts down and closes its log), then SIGTERM, then SIGKILL, waiting up to
+    ``timeout_s`` after each of the first two."""
     say = progress or (lambda m: None)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         if proc.poll() is not None:
@@ -177,20 +189,40 @@ def stop_process(proc: subprocess.Popen, name: str, timeout_s: float = 10.0,
         except ProcessLookupError:
             return proc.returncode
         try:
-            return proc.wait(timeout_s)
+            return proc.wait(timeout_s if sig != signal.SIGKILL else None)
         except subprocess.TimeoutExpired:
             say(f"{name} did not stop on {signal.Signals(sig).name}")
     return proc.returncode
 
 
-def collect_ulogs(workdir: Path, out: Path) -> list[Path]:
-    """Copy PX4's ULog files (``log/**/*.ulg`` of the working folder) into ``out``."""
-    found = []
-    for f in sorted((workdir / "log").rglob("*.ulg")):
-        dest = out / f"px4-{f.parent.name}-{f.name}" if f.parent.name != "log" else out / f.name
+def exit_status(code: int | None) -> str:
+    """A process' return code in words: "exit status 1", "killed by SIGKILL"."""
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+#: the name of PX4's ULog in the output folder (PX4 names it by its clock, which lockstep
+#: starts at the same date every run: log/2026-01-01/00_00_01.ulg)
+ULOG_NAME = "px4.ulg"
+
+
+def collect_ulogs(workdir: Path, out: Path) -> list[tuple[Path, Path]]:
+    """Copy PX4's ULog files (``log/**/*.ulg`` of the working folder, oldest first) into
+    ``out`` as ``px4.ulg``, ``px4-2.ulg``, ...; returns (PX4's file, the copy) pairs."""
+    found = sorted((workdir / "log").rglob("*.ulg"), key=lambda f: (f.parent.name, f.name))
+    pairs = []
+    for n, f in enumerate(found, 1):
+        stem, suffix = ULOG_NAME.rsplit(".", 1)
+        dest = out / (ULOG_NAME if n == 1 else f"{stem}-{n}.{suffix}")
         shutil.copyfile(f, dest)
-        found.append(dest)
-    return found
+        pairs.append((f, dest))
+    return pairs
 
 
 def wait_for_file(path: Path, timeout_s: float, proc: subprocess.Popen | None = None) -> bool:

@@ -35,6 +35,9 @@ from sitl_bridge.lockstep import LockstepPolicy, LockstepStall
 from sitl_bridge.outputs import ActuatorCommands, OutputMap
 from tiltquad_px4.errors import UserError
 
+__all__ = ["RESULT_ACCEPTED", "RESULT_UNSUPPORTED", "Bridge", "PeerClosed", "Session",
+           "SessionSummary"]
+
 #: longest single blocking read in the lockstep wait (the stall timeout is checked between)
 _RECV_TIMEOUT_S = 0.1
 #: MAV_RESULT
@@ -188,15 +191,31 @@ class Bridge:
     def run_session(self, conn: socket.socket, record_path: str | None = None
                     ) -> SessionSummary:
         """Run the simulation for one PX4 connection until it ends; always closes ``conn``."""
-        session = _Session(self, conn, record_path)
+        session = Session(self, conn, record_path)
         try:
             return session.run()
         finally:
             conn.close()
 
 
-class _Session:
-    """State of one connection (plant, sensors, lockstep bookkeeping, recording)."""
+class Session:
+    """One PX4 connection: the plant, the sensor feed, lockstep bookkeeping and recording.
+
+    :meth:`Bridge.run_session` makes one per accepted connection and calls :meth:`run`.
+    Each sensor period the loop steps the plant, sends the sensor messages of the new time
+    (HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION) and, in lockstep, waits for PX4's
+    HIL_ACTUATOR_CONTROLS whenever one is due.  Subclasses may override :meth:`_send` to
+    see every message the bridge sends (the benchmarks play PX4 there).
+
+    Parameters
+    ----------
+    bridge : Bridge
+        The bridge (vehicle, configuration, output map, progress callback).
+    conn : socket.socket
+        The connected TCP socket of PX4.
+    record_path : str or None
+        MCAP recording of this session (None: not recorded).
+    """
 
     def __init__(self, bridge: Bridge, conn: socket.socket, record_path: str | None) -> None:
         cfg = bridge.config
@@ -364,24 +383,15 @@ class _Session:
             self._poll(min(left, 0.05))
 
     def _loop(self, wall0: float) -> None:
+        """Step, send, record and wait for PX4 until the duration ends (or an exception)."""
         cfg = self.cfg
-        plant = self.plant
-        feed = self.feed
-        link = self.link
-        policy = self.policy
-        rec = self.rec
-        n_sub = cfg.substeps
-        dt_us = cfg.sensor_period_us
+        plant, feed, link, policy, rec = self.plant, self.feed, self.link, self.policy, self.rec
+        n_sub, dt_us, every, lockstep = cfg.substeps, cfg.sensor_period_us, cfg.record_every, \
+            cfg.lockstep
         end_us = None if cfg.duration_s is None else int(round(cfg.duration_s * 1e6))
-        speed = cfg.speed
-        every = cfg.record_every
-        lockstep = cfg.lockstep
-        timeout = cfg.stall_timeout_s
         free_run_max_us = int(round(cfg.free_run_max_s * 1e6))
-        pace_t0_us = 0
-        pace_wall0 = time.monotonic()
-        pace_started = False
-        last_progress = pace_wall0
+        pacer = _Pacer(cfg)
+        last_progress = time.monotonic()
         nm = self.bridge.vehicle.n_motors
         while end_us is None or self.t_us < end_us:
             plant.step(self.pwm, n=n_sub)
@@ -399,46 +409,10 @@ class _Session:
             waited = 0.0
             if lockstep and not policy.started and free_run_max_us and \
                     self.t_us >= free_run_max_us:
-                w0 = time.monotonic()
-                while not policy.started:
-                    left = timeout - (time.monotonic() - w0)
-                    if left <= 0:
-                        self.summary.stalls += 1
-                        raise LockstepStall(self.step, self.t_us, timeout,
-                                            "PX4 has not started answering (free run limit "
-                                            f"{cfg.free_run_max_s:g} s)")
-                    self._poll(left)
-                waited = time.monotonic() - w0
+                waited = self._wait_first_reply()
             if lockstep and policy.must_wait(self.t_us):
-                w0 = time.monotonic()
-                while policy.must_wait(self.t_us):
-                    left = timeout - (time.monotonic() - w0)
-                    if left <= 0:
-                        self.summary.stalls += 1
-                        stall = LockstepStall(self.step, self.t_us, timeout)
-                        if record:
-                            rec.write("/bridge/lockstep", self.t_us / 1e6, {
-                                "step": self.step, "sim_time_us": self.t_us,
-                                "wall_wait_s": timeout, "replies": policy.replies})
-                        if cfg.stall_action == "error":
-                            raise stall
-                        self.bridge.progress(f"{stall}; free-running until PX4 answers")
-                        policy.restart()
-                        break
-                    self._wait_data()
-                waited = time.monotonic() - w0
-            # pacing: the real-time factor cap (lockstep before PX4 answers: free_run_speed)
-            pace = speed if (policy.started or not lockstep) else cfg.free_run_speed
-            if policy.started != pace_started:          # restart the pacing clock
-                pace_started = policy.started
-                pace_t0_us, pace_wall0 = self.t_us, time.monotonic()
-            elif pace > 0:
-                target = pace_wall0 + (self.t_us - pace_t0_us) / 1e6 / pace
-                while True:
-                    left = target - time.monotonic()
-                    if left <= 0:
-                        break
-                    self._poll(left)
+                waited = self._wait_reply(record)
+            pacer.pace(self, policy.started)
             if record:
                 self._deferred.append(("/bridge/lockstep", self.t_us / 1e6, {
                     "step": self.step, "sim_time_us": self.t_us, "wall_wait_s": waited,
@@ -446,11 +420,50 @@ class _Session:
             now = time.monotonic()
             if now - last_progress >= 5.0:
                 last_progress = now
-                rate = self.step / (now - wall0)
-                self.bridge.progress(
-                    f"simulated {self.t_us / 1e6:8.2f} s, {rate:7.0f} steps/s, "
-                    f"{policy.replies} replies, armed={self.actuators.armed}, "
-                    f"z={plant.position[2]:+.2f} m")
+                self._report_progress(now - wall0)
+
+    def _wait_first_reply(self) -> float:
+        """Lockstep past the free-run limit: wait for PX4's first reply (stall timeout);
+        returns the wall time waited."""
+        cfg = self.cfg
+        w0 = time.monotonic()
+        while not self.policy.started:
+            left = cfg.stall_timeout_s - (time.monotonic() - w0)
+            if left <= 0:
+                self.summary.stalls += 1
+                raise LockstepStall(self.step, self.t_us, cfg.stall_timeout_s,
+                                    "PX4 has not started answering (free run limit "
+                                    f"{cfg.free_run_max_s:g} s)")
+            self._poll(left)
+        return time.monotonic() - w0
+
+    def _wait_reply(self, record: bool) -> float:
+        """Lockstep: wait for PX4's due reply; on a stall raise (``stall_action="error"``)
+        or report it and free-run.  Returns the wall time waited."""
+        cfg, policy = self.cfg, self.policy
+        timeout = cfg.stall_timeout_s
+        w0 = time.monotonic()
+        while policy.must_wait(self.t_us):
+            if time.monotonic() - w0 >= timeout:
+                self.summary.stalls += 1
+                stall = LockstepStall(self.step, self.t_us, timeout)
+                if record:
+                    self.rec.write("/bridge/lockstep", self.t_us / 1e6, {
+                        "step": self.step, "sim_time_us": self.t_us,
+                        "wall_wait_s": timeout, "replies": policy.replies})
+                if cfg.stall_action == "error":
+                    raise stall
+                self.bridge.progress(f"{stall}; free-running until PX4 answers")
+                policy.restart()
+                break
+            self._wait_data()
+        return time.monotonic() - w0
+
+    def _report_progress(self, elapsed_s: float) -> None:
+        self.bridge.progress(
+            f"simulated {self.t_us / 1e6:8.2f} s, {self.step / elapsed_s:7.0f} steps/s, "
+            f"{self.policy.replies} replies, armed={self.actuators.armed}, "
+            f"z={self.plant.position[2]:+.2f} m")
 
     def _write_deferred(self) -> None:
         write = self.rec.write
@@ -482,3 +495,27 @@ class _Session:
                 "lat_deg": g.latitude_deg, "lon_deg": g.longitude_deg, "alt_m": g.altitude_m,
                 "vn": g.velocity_ned[0], "ve": g.velocity_ned[1], "vd": g.velocity_ned[2],
                 "fix_type": 3 if s.time_us >= self.feed.gps_fix_delay_us else 0})
+
+
+class _Pacer:
+    """The real-time factor cap: ``speed`` (lockstep before PX4 answers: ``free_run_speed``),
+    its clock restarted whenever lockstep engages or is lost."""
+
+    def __init__(self, cfg: BridgeConfig) -> None:
+        self.speed, self.free_run_speed, self.lockstep = (cfg.speed, cfg.free_run_speed,
+                                                          cfg.lockstep)
+        self.t0_us, self.wall0, self.started = 0, time.monotonic(), False
+
+    def pace(self, session: Session, started: bool) -> None:
+        """Wait (reading PX4's messages) until the session's simulated time is due."""
+        pace = self.speed if (started or not self.lockstep) else self.free_run_speed
+        if started != self.started:                  # restart the pacing clock
+            self.started = started
+            self.t0_us, self.wall0 = session.t_us, time.monotonic()
+        elif pace > 0:
+            target = self.wall0 + (session.t_us - self.t0_us) / 1e6 / pace
+            while True:
+                left = target - time.monotonic()
+                if left <= 0:
+                    break
+                session._poll(left)
