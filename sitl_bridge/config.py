@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 from tiltquad_px4.errors import UserError
 
-__all__ = ["LISBON_LAB", "BridgeConfig", "Home", "check_number"]
+__all__ = ["LISBON_LAB", "BridgeConfig", "Home", "check_number", "check_new_file"]
 
 #: the thesis' laboratory, IST Lisbon (latitude N, longitude E, altitude m AMSL, approximate)
 LISBON_LAB = (38.737, -9.139, 100.0)
@@ -25,6 +26,18 @@ def check_number(option: str, value: float | None, *, above: float | None = None
         raise UserError(f"{option} {value:g}: must be > {above:g}")
     if at_least is not None and not value >= at_least:
         raise UserError(f"{option} {value:g}: must be >= {at_least:g}")
+
+
+def check_new_file(option: str, path: str) -> None:
+    """Refuse a file ``path`` (of command-line ``option``) that cannot be written: its folder
+    missing or not writable, or ``path`` itself a folder (:class:`UserError`)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise UserError(f"{option} {path}: is a folder, not a file")
+    if not os.path.isdir(folder):
+        raise UserError(f"{option} {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {path}: the folder {folder} is not writable")
 
 
 @dataclass(frozen=True)
@@ -52,7 +65,10 @@ class Home:
             raise UserError(f"--home: expected LAT,LON[,ALT] numbers, got {text!r}") from exc
         if len(parts) not in (2, 3):
             raise UserError(f"--home: expected LAT,LON[,ALT], got {text!r}")
-        return cls(*parts)
+        try:
+            return cls(*parts)
+        except UserError as exc:
+            raise UserError(f"--home {text}: {exc}") from None
 
     def as_tuple(self) -> tuple[float, float, float]:
         return (self.latitude_deg, self.longitude_deg, self.altitude_m)

@@ -177,11 +177,12 @@ def netns_command(prefix: list[str], argv: list[str]) -> list[str]:
 
 
 def stop_process(proc: subprocess.Popen, name: str, timeout_s: float = 10.0,
-                 progress=None) -> int | None:
+                 progress=None, first: signal.Signals = signal.SIGINT) -> int | None:
     """SIGINT (PX4 shuts down and closes its log), then SIGTERM, then SIGKILL, waiting up to
-    ``timeout_s`` after each of the first two."""
+    ``timeout_s`` after each of the first two (``first=SIGTERM``: begin there)."""
     say = progress or (lambda m: None)
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+    sequence = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
+    for sig in sequence[sequence.index(first):]:
         if proc.poll() is not None:
             return proc.returncode
         try:

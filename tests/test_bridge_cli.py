@@ -3,7 +3,10 @@ message and exit status 2, never a traceback."""
 
 from __future__ import annotations
 
+import os
 import socket
+
+import pytest
 
 from tests.px4_standin.harness import fake_build, sitl_run
 from tiltquad_px4.cli import main
@@ -26,11 +29,92 @@ def test_sitl_run_user_errors(tmp_path):
         "tiltquad-px4: error: nosuch: no such vehicle file, and not a built-in vehicle (aliv3)"]
 
 
+def test_help_names_the_files_and_when_simulated_time_starts(capsys):
+    with pytest.raises(SystemExit):
+        main(["sitl", "run", "--help"])
+    out = capsys.readouterr().out
+    assert "px4.ulg          PX4's ULog" in out and "run.json" in out
+    assert "--timeout caps the whole run" in out
+    with pytest.raises(SystemExit):
+        main(["sitl", "bridge", "--help"])
+    assert "simulated time starts when PX4 connects" in " ".join(capsys.readouterr().out.split())
+
+
 def test_bridge_rejects_a_negative_gps_correlation_time(capsys):
     assert main(["sitl", "bridge", "--gps-correlation-time", "-5", "--port", "0"]) == 2
-    err = capsys.readouterr().err
-    assert "gps_correlation_time_s" in err and ">= 0" in err and "Traceback" not in err
+    assert capsys.readouterr().err.splitlines() == [
+        "tiltquad-px4: error: --gps-correlation-time -5: must be >= 0"]
 
+
+@pytest.mark.parametrize("option", ["--rate", "--duration"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "0", "-4"])
+def test_bridge_refuses_bad_numbers_at_start(option, value, capsys):
+    """Refused before listening (an accepted value would wait 1 s for PX4 and exit 1)."""
+    code = main(["sitl", "bridge", f"{option}={value}", "--port", "0", "--no-record",
+                 "--accept-timeout", "1"])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"tiltquad-px4: error: {option} ")
+    assert ("not a finite number" if "n" in value else "must be > 0") in err[0]
+
+
+def test_bridge_refuses_a_binary_airframe_and_an_unwritable_recording(tmp_path, capsys):
+    blob = tmp_path / "22100_blob"
+    blob.write_bytes(bytes(range(256)) * 4)
+    assert main(["sitl", "bridge", "--airframe", str(blob), "--port", "0", "--no-record",
+                 "--accept-timeout", "1"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"tiltquad-px4: error: --airframe {blob}: not a text file (a PX4 airframe is a shell "
+        f"script)"]
+    missing = tmp_path / "no" / "such" / "r.mcap"
+    assert main(["sitl", "bridge", "--record", str(missing), "--port", "0",
+                 "--accept-timeout", "1"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"tiltquad-px4: error: --record {missing}: the folder {missing.parent} does not exist"]
+    assert main(["sitl", "bridge", "--record", str(tmp_path), "--port", "0",
+                 "--accept-timeout", "1"]) == 2
+    assert "is a folder, not a file" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_bridge_refuses_a_recording_in_a_read_only_folder(tmp_path, capsys):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o500)
+    try:
+        assert main(["sitl", "bridge", "--record", str(folder / "r.mcap"), "--port", "0",
+                     "--accept-timeout", "1"]) == 2
+    finally:
+        folder.chmod(0o700)
+    assert "is not writable" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("words", [
+    ["--rate", "nan"], ["--rate", "0"], ["--timeout", "nan"], ["--timeout", "-1"],
+    ["--timeout", "inf"], ["--speed", "nan"], ["--stall-timeout", "0"],
+    ["--plant-dt", "inf"], ["--home", "nan,0"]])
+def test_sitl_run_refuses_bad_numbers_before_starting(tmp_path, words):
+    build = fake_build(tmp_path / "build")
+    r = sitl_run(tmp_path, "--px4", str(build), "--out", "o", *words)
+    err = r.stderr.splitlines()
+    assert r.returncode == 2 and len(err) == 1, r.stderr
+    assert err[0].startswith("tiltquad-px4: error: --")
+    assert words[0] in err[0] or "latitude nan" in err[0]
+    assert not (tmp_path / "o").exists()           # nothing started, nothing written
+
+
+def test_sitl_run_refuses_a_binary_airframe_and_an_unwritable_out(tmp_path):
+    build = fake_build(tmp_path / "build")
+    blob = tmp_path / "22100_blob"
+    blob.write_bytes(bytes(range(256)) * 4)
+    r = sitl_run(tmp_path, "--px4", str(build), "--airframe", str(blob), "--out", "o")
+    assert r.returncode == 2 and r.stderr.splitlines() == [
+        f"tiltquad-px4: error: --airframe {blob}: not a text file (a PX4 airframe is a shell "
+        f"script)"]
+    (tmp_path / "file").write_text("")
+    r = sitl_run(tmp_path, "--px4", str(build), "--out", "file/o")
+    assert r.returncode == 2 and len(r.stderr.splitlines()) == 1
+    assert r.stderr.startswith("tiltquad-px4: error: --out file/o: cannot create the folder")
 
 
 def test_bridge_port_in_use_exits_2(tmp_path, capsys):
@@ -78,7 +162,8 @@ def test_ctrl_c_closes_the_recording(tmp_path):
         time.sleep(0.05)
     port = int(ready.read_text().strip().rsplit(":", 1)[1])
     px4 = FakePx4(port)
-    for _ in range(200):
+    assert px4.recv_type("HIL_SENSOR", 60.0) is not None     # the plant's first step
+    for _ in range(199):
         assert px4.recv_type("HIL_SENSOR", 5.0) is not None
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=20)
@@ -87,19 +172,3 @@ def test_ctrl_c_closes_the_recording(tmp_path):
     assert "Traceback" not in err
     r = read_recording(rec)
     assert len(r["/truth/state"]["t"]) >= 190          # all but the step being written
-
-
-def test_px4_that_dies_fails_fast_and_cleanly(tmp_path):
-    import time
-
-    build = fake_build(tmp_path / "build")
-    (build / "bin" / "px4").unlink()
-    (build / "bin" / "px4").write_text("#!/bin/sh\necho 'broken build' >&2\nexit 3\n")
-    (build / "bin" / "px4").chmod(0o755)
-    t0 = time.monotonic()
-    r = sitl_run(tmp_path, "--px4", str(build), "--out", str(tmp_path / "out"),
-                 "--client", "pymavlink", "--no-netns", "--instance", "7")
-    assert r.returncode == 1 and time.monotonic() - t0 < 30
-    assert "PX4 exited" in r.stderr
-    assert "broken build" in (tmp_path / "out" / "px4-console.log").read_text()
-    assert (tmp_path / "out" / "run.json").exists()

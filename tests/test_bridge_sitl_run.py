@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 from pathlib import Path
 
@@ -59,6 +60,13 @@ def test_sitl_run_modern_airframe_yaw_manoeuvre(tmp_path):
     assert used.read_bytes() == MODERN.read_bytes()
     run = check_flight(out, "yaw")
     assert run["airframe"] == str(used)
+    # PX4's log/<date>/<time>.ulg, the same name every lockstep run, kept as px4.ulg
+    assert run["ulog"] == [str(out / "px4.ulg")]
+    assert re.fullmatch(r"log/\d{4}-\d\d-\d\d/\d\d_\d\d_\d\d\.ulg", run["ulog_px4_names"][0])
+    assert run["outcome"] == "landed" and run["exit_code"] == 0
+    assert set(run["files"]) == {str(out / n) for n in (
+        "px4.ulg", "bridge.mcap", "px4-console.log", "report/index.html", "run.json")} | {
+        str(used)}
     # the flight report ('log report') of both logs, PX4's ULog and our MCAP
     assert run["report"] == str(out / "report" / "index.html")
     logs = json.loads((out / "report" / "metrics.json").read_text())["logs"]
@@ -102,18 +110,17 @@ def test_px4_command_line_shape(tmp_path):
 def test_without_airframe_a_v113_build_gets_the_legacy_airframe_and_its_mixer(tmp_path):
     """A build with etc/mixers/ is PX4 <= v1.13: the generated airframe is the legacy SITL one
     (MIXER tilt_quad_main8) and its 8-output main mixer goes with it."""
-    import argparse
-
     from sitl_bridge.px4run import Px4Build
-    from tiltquad_px4.cli.sitl import _generated_airframe
+    from sitl_bridge.run import generated_airframe
 
     root = fake_build(tmp_path / "build")
     build = Px4Build.locate(root)
     assert not build.legacy
     (root / "etc" / "mixers").mkdir()
     assert build.legacy
-    args = argparse.Namespace(vehicle="aliv3", legacy=False)
-    airframe, mixers = _generated_airframe(args, build, tmp_path / "gen")
+    said = []
+    airframe, mixers = generated_airframe("aliv3", False, build, tmp_path / "gen", said.append)
+    assert "generated the legacy SITL airframe" in said[0] and "PX4 <= v1.13" in said[0]
     legacy = REPO / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3"
     assert airframe.path.read_bytes() == legacy.read_bytes()
     assert (airframe.autostart, airframe.model, airframe.mixer) == (14100, "aliv3",

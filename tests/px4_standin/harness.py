@@ -142,3 +142,47 @@ def sitl_run(tmp_path: Path, *args: str, timeout: float = 120.0):
     return subprocess.run([sys.executable, "-m", "tiltquad_px4", "sitl", "run", *args],
                           cwd=tmp_path, env=env, capture_output=True, text=True,
                           timeout=timeout)
+
+
+class SitlRunProcess:
+    """``tiltquad-px4 sitl run ARGS`` in ``cwd``, its stderr read line by line in a thread
+    (each line with the ``time.monotonic()`` it arrived at)."""
+
+    def __init__(self, cwd: Path, *args: str) -> None:
+        env = dict(os.environ, PYTHONPATH=str(REPO), PX4_STANDIN_PYTHON=sys.executable)
+        self.started = time.monotonic()
+        self.proc = subprocess.Popen([sys.executable, "-m", "tiltquad_px4", "sitl", "run",
+                                      *args], cwd=cwd, env=env, stderr=subprocess.PIPE,
+                                     text=True)
+        self.lines: list[tuple[float, str]] = []
+        self._new = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            with self._new:
+                self.lines.append((time.monotonic(), line.rstrip("\n")))
+                self._new.notify_all()
+
+    def wait_for(self, text: str, timeout_s: float) -> str:
+        """The first stderr line containing ``text`` (AssertionError after ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        with self._new:
+            while True:
+                hit = next((ln for _, ln in self.lines if text in ln), None)
+                if hit is not None:
+                    return hit
+                left = deadline - time.monotonic()
+                if left <= 0 or not self._reader.is_alive():
+                    raise AssertionError(f"no {text!r} in sitl run's output:\n{self.stderr}")
+                self._new.wait(min(left, 0.5))
+
+    def wait(self, timeout_s: float) -> int:
+        code = self.proc.wait(timeout_s)
+        self._reader.join(10.0)
+        return code
+
+    @property
+    def stderr(self) -> str:
+        return "\n".join(ln for _, ln in self.lines)

@@ -1,4 +1,4 @@
-"""``tiltquad-px4 sitl``: the MAVLink HIL/SITL bridge and scripted PX4 SITL runs (issue 5).
+"""``tiltquad-px4 sitl``: the MAVLink HIL/SITL bridge and scripted PX4 SITL runs.
 
 ``sitl bridge`` serves our plant to PX4 on TCP 127.0.0.1:4560+instance; ``sitl run`` starts a
 PX4 SITL build (in a private network namespace where possible) against the bridge, flies a
@@ -11,15 +11,12 @@ import argparse
 import datetime as _dt
 import json
 import os
-import subprocess
+import signal
 import sys
-import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 from tiltquad_px4.cli import add_vehicle_option
-from tiltquad_px4.errors import UserError
 
 
 def _say(msg: str) -> None:
@@ -58,7 +55,11 @@ def register(sub: Any) -> None:
     sitl = sub.add_parser("sitl", help="MAVLink HIL/SITL bridge to PX4 and scripted SITL runs")
     ssub = sitl.add_subparsers(dest="command", metavar="SUBCOMMAND")
     ssub.required = True
+    _add_bridge(ssub)
+    _add_run(ssub)
 
+
+def _add_bridge(ssub: Any) -> None:
     p = ssub.add_parser("bridge", help="serve the plant to PX4 SITL over TCP (PX4 connects)",
                         description="TCP server on HOST:PORT+INSTANCE that PX4 SITL connects "
                         "to; lockstep by default. Ctrl-C stops it and closes the recording.")
@@ -77,7 +78,8 @@ def register(sub: Any) -> None:
     p.add_argument("--on-disconnect", choices=("exit", "wait"), default="exit",
                    help="when PX4 disconnects: exit (default) or wait for a new connection")
     p.add_argument("--duration", type=float, default=None,
-                   help="stop after this many simulated seconds")
+                   help="stop after this many simulated seconds (simulated time starts when "
+                        "PX4 connects)")
     p.add_argument("--record", default=None, metavar="FILE",
                    help="MCAP recording (default: bridge-YYYYmmdd-HHMMSS.mcap here)")
     p.add_argument("--no-record", action="store_true", help="do not record")
@@ -96,12 +98,34 @@ def register(sub: Any) -> None:
     p.add_argument("--ready-file", default=None, metavar="FILE", help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_bridge)
 
+
+RUN_EPILOG = """\
+files in --out DIR (run.json lists those that exist under "files"):
+  px4.ulg          PX4's ULog, copied from PX4's log/ (in lockstep PX4 names every log
+                   2026-01-01/00_00_01.ulg; run.json "ulog_px4_names"); more: px4-2.ulg, ...
+  px4-console.log  PX4's console
+  bridge.mcap      the bridge's recording (truth, sensors, PX4's controls, lockstep)
+  airframe/        the generated airframe (no --airframe)
+  report/          the flight report ('log report' of px4.ulg and bridge.mcap)
+  run.json         outcome, exit_code, files, flight, the bridge's sessions, wall_time_s
+
+--timeout caps the whole run, stopping PX4 and the bridge included. The run ends at once
+when PX4 or the bridge exits (the outcome and PX4's last console lines are printed).
+exit status: 0 flown and landed, 1 the flight failed or PX4/the bridge stopped or
+--timeout was reached, 2 bad options, 130 interrupted.
+"""
+
+
+def _add_run(ssub: Any) -> None:
+    from sitl_bridge.maneuvers import MANEUVERS
+
     p = ssub.add_parser("run", help="run a PX4 SITL build against the bridge and fly a "
                         "manoeuvre",
                         description="Start PX4 SITL (PATH = build folder or its bin/px4) in a "
                         "temporary working folder with our airframe, start the bridge, wait "
                         "for a healthy estimate, arm and fly the manoeuvre, land, stop both "
-                        "and leave PX4's ULog and our MCAP in --out.")
+                        "and leave PX4's ULog and our MCAP in --out.",
+                        epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_common(p)
     p.add_argument("--px4", required=True, metavar="PATH",
                    help="PX4 SITL build folder (e.g. PX4-Autopilot/build/px4_sitl_default) "
@@ -110,8 +134,6 @@ def register(sub: Any) -> None:
                    help="generated airframe NNNNN_model to install for PX4 (also gives the "
                         "output map; default: generate --vehicle's SITL airframe for the "
                         "build, legacy when it has etc/mixers/, into DIR/airframe/)")
-    from sitl_bridge.maneuvers import MANEUVERS
-
     p.add_argument("--mixer", action="append", default=[], metavar="FILE",
                    help="legacy PX4: the mixer file the airframe's MIXER names "
                         "(NAME.main.mix; default: next to the airframe); repeatable")
@@ -146,15 +168,32 @@ def _output_map(args, vehicle):
     return OutputMap.identity(vehicle.n_motors, vehicle.n_servos, era)
 
 
-def cmd_bridge(args) -> int:
-    from sitl_bridge import Bridge, BridgeConfig, Home, LockstepStall
-    from tiltquad_px4.model.vehicle import load_vehicle
+def _check_bridge_options(args) -> None:
+    """Refuse bad numbers and an unwritable recording at start (before PX4 connects)."""
+    from sitl_bridge.config import check_new_file, check_number
 
-    vehicle = load_vehicle(args.vehicle)
+    for option, value, low in (("--rate", args.rate, "above"), ("--plant-dt", args.plant_dt,
+                               "above"), ("--duration", args.duration, "above"),
+                               ("--gps-rate", args.gps_rate, "above"),
+                               ("--stall-timeout", args.stall_timeout, "above"),
+                               ("--accept-timeout", args.accept_timeout, "above"),
+                               ("--speed", args.speed, "at_least"),
+                               ("--gps-correlation-time", args.gps_correlation_time,
+                                "at_least")):
+        check_number(option, value, **{low: 0.0})
+    for option, path in (("--record", None if args.no_record else args.record),
+                         ("--summary", args.summary), ("--ready-file", args.ready_file)):
+        if path is not None:
+            check_new_file(option, path)
+
+
+def _bridge_config(args):
+    from sitl_bridge import BridgeConfig, Home
+
     record = None
     if not args.no_record:
         record = args.record or _dt.datetime.now().strftime("bridge-%Y%m%d-%H%M%S.mcap")
-    cfg = BridgeConfig(
+    return BridgeConfig(
         host=args.host, port=args.port, instance=args.instance, lockstep=not args.free_run,
         sensor_rate_hz=args.rate, plant_dt=args.plant_dt,
         speed=1.0 if args.speed is None else args.speed, stall_timeout_s=args.stall_timeout,
@@ -163,23 +202,38 @@ def cmd_bridge(args) -> int:
         gps_rate_hz=args.gps_rate, home=Home.parse(args.home) if args.home else Home(),
         gps_correlation_time_s=args.gps_correlation_time,
         bad_controls=args.bad_controls, record_path=record, record_every=args.record_every)
+
+
+def cmd_bridge(args) -> int:
+    from sitl_bridge import Bridge, LockstepStall
+    from tiltquad_px4.model.vehicle import load_vehicle
+
+    _check_bridge_options(args)
+    vehicle = load_vehicle(args.vehicle)
+    cfg = _bridge_config(args)
     bridge = Bridge(vehicle, cfg, _output_map(args, vehicle), progress=_say)
     host, port = bridge.listen()
     _say(f"listening on {host}:{port} ({'lockstep' if cfg.lockstep else 'free-running'}, "
          f"{cfg.sensor_rate_hz:g} Hz sensors, outputs {bridge.output_map.era} "
          f"{','.join(map(str, bridge.output_map.channels))})")
     if args.ready_file:
-        Path(args.ready_file).write_text(f"{host}:{port}\n")
+        _write_whole(args.ready_file, f"{host}:{port}\n")
     code = 0
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         sessions = bridge.serve(accept_timeout_s=args.accept_timeout)
     except LockstepStall:
         sessions = bridge.sessions
         code = 1
+    except _Terminated:
+        _say("stopped (SIGTERM)")
+        sessions = bridge.sessions
+        code = 128 + signal.SIGTERM
     finally:
+        signal.signal(signal.SIGTERM, previous)
         bridge.close()
         if args.summary:
-            Path(args.summary).write_text(json.dumps(
+            _write_whole(args.summary, json.dumps(
                 [_session_dict(s) for s in bridge.sessions], indent=2) + "\n")
     for s in sessions:
         _say(f"session: {s.end_reason}; {s.steps} steps, {s.sim_time_s:.2f} s simulated in "
@@ -192,6 +246,22 @@ def cmd_bridge(args) -> int:
     return code
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM: the bridge stops as on Ctrl-C (the recording is closed), without the
+    'interrupted' of a user's Ctrl-C."""
+
+
+def _terminate(signum, frame) -> None:
+    raise _Terminated
+
+
+def _write_whole(path: str, text: str) -> None:
+    """Write ``text`` whole or not at all (``sitl run`` reads the file as soon as it exists)."""
+    tmp = Path(f"{path}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def _session_dict(s) -> dict:
     from dataclasses import asdict
 
@@ -202,212 +272,20 @@ def _session_dict(s) -> dict:
 
 
 # -- sitl run -------------------------------------------------------------------------------
-def _pick_client(name: str, instance: int):
-    from sitl_bridge.flight import PymavlinkClient
+def _run_options(args):
+    from sitl_bridge.run import RunOptions
 
-    url_port = 14540 + instance if instance <= 9 else 14549
-    if name in ("auto", "mavsdk"):
-        try:
-            from sitl_bridge.flight_mavsdk import MavsdkClient, mavsdk_available
-        except ImportError:
-            mavsdk_available = None
-        if mavsdk_available is not None and mavsdk_available():
-            return MavsdkClient(f"udpin://127.0.0.1:{url_port}", system_id=instance + 1)
-        if name == "mavsdk":
-            raise UserError("--client mavsdk: the gRPC MAVSDK package is not installed "
-                            "(pip install 'tiltquad-px4[sitl]', i.e. mavsdk-grpc)")
-        _say("MAVSDK (mavsdk-grpc) not installed: flying with pymavlink")
-    return PymavlinkClient(f"udpin:127.0.0.1:{url_port}", system_id=instance + 1)
+    return RunOptions(
+        px4=args.px4, vehicle=args.vehicle, airframe=args.airframe, mixers=tuple(args.mixer),
+        maneuver=args.maneuver, out=args.out, client=args.client, instance=args.instance,
+        seed=args.seed, home=args.home, speed=0.0 if args.speed is None else args.speed,
+        gps_correlation_time_s=args.gps_correlation_time, sensor_rate_hz=args.rate,
+        plant_dt=args.plant_dt, stall_timeout_s=args.stall_timeout,
+        channel_map=args.channel_map, legacy=args.legacy, netns=not args.no_netns,
+        timeout_s=args.timeout, keep_workdir=args.keep_workdir, report=not args.no_report)
 
 
 def cmd_run(args) -> int:
-    from sitl_bridge import px4run
-    from sitl_bridge.maneuvers import get_maneuver
+    from sitl_bridge.run import run_sitl
 
-    build = px4run.Px4Build.locate(args.px4)
-    airframe = px4run.Airframe.read(args.airframe) if args.airframe else None
-    maneuver = get_maneuver(args.maneuver)
-    if airframe is None:               # its airframe is generated: a bad vehicle fails here
-        from tiltquad_px4.model.vehicle import load_vehicle
-
-        load_vehicle(args.vehicle)
-    if not 0 <= args.instance <= 9:
-        raise UserError("--instance: 0..9 for 'sitl run'")
-    if os.environ.get(px4run.NETNS_ENV) != "1" and not args.no_netns:
-        ok, prefix, why = px4run.netns_available()
-        if ok:
-            _say("running PX4, the bridge and the flight script in a private network "
-                 "namespace (only loopback is reachable)")
-            argv = [sys.executable, "-m", "tiltquad_px4", "sitl", "run"] + _original_args()
-            env = dict(os.environ, **{px4run.NETNS_ENV: "1"})
-            env["PYTHONPATH"] = os.pathsep.join(
-                [str(Path(__file__).resolve().parents[2])] +
-                ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-            child = subprocess.Popen(px4run.netns_command(prefix, argv), env=env)
-            while True:
-                try:
-                    return child.wait()
-                except KeyboardInterrupt:
-                    # the child got the same Ctrl-C: let it stop PX4, collect the logs
-                    _say("interrupted: waiting for the run to stop PX4 and collect the logs")
-        _say(f"NOTE: cannot create a private network namespace ({why}); PX4 runs in this "
-             f"machine's network and binds its MAVLink UDP ports (18570+i, 14580+i, ...) on "
-             f"0.0.0.0. Use --no-netns to silence this note.")
-    return _run_here(args, build, airframe, maneuver)
-
-
-def _original_args() -> list[str]:
-    argv = sys.argv[1:]
-    if "run" in argv:
-        argv = argv[argv.index("run") + 1:]
-    return argv
-
-
-def _write_report(files: list[Path], folder: Path) -> Path | None:
-    """``log report`` of the run's logs into ``folder`` (None, with a note, if it fails: the
-    flight's result stands either way)."""
-    from tiltquad_px4.cli import build_parser
-
-    # the options and defaults of 'log report' itself, as a user would type it
-    words = ["log", "report", *(str(f) for f in files if f.exists()), "--out", str(folder),
-             "--jobs", "1"]
-    args = build_parser("log").parse_args(words)
-    _say(f"writing the flight report to {folder}")
-    try:
-        args.func(args)
-    except UserError as exc:
-        _say(f"report not written: {exc}")
-        return None
-    return folder
-
-
-def _generated_airframe(args, build, folder: Path):
-    """No --airframe: generate the SITL airframe (and, for PX4 <= v1.13, its 8-output main
-    mixer) of --vehicle for the build's PX4 generation into ``folder``."""
-    from sitl_bridge import px4run
-    from tiltquad_px4.px4.generate import generate
-
-    legacy = args.legacy or build.legacy
-    files = generate(args.vehicle, folder, px4="legacy" if legacy else "modern", layout="main8")
-    frames = folder / "airframes" / ("legacy" if legacy else "") / "init.d-posix" / "airframes"
-    airframe = px4run.Airframe.read(next(f for f in files if f.parent == frames))
-    mixers = tuple(f for f in files if f.suffix == ".mix")
-    why = ("the build has etc/mixers/: PX4 <= v1.13" if build.legacy else
-           "--legacy" if legacy else "the build has no etc/mixers/: PX4 >= v1.14")
-    _say(f"no --airframe: generated the {'legacy' if legacy else 'modern'} SITL airframe of "
-         f"vehicle {args.vehicle} ({why}): {airframe.path}"
-         + (f" with {', '.join(str(m) for m in mixers)}" if mixers else ""))
-    return airframe, mixers
-
-
-def _run_here(args, build, airframe, maneuver) -> int:
-    from sitl_bridge import px4run
-    from sitl_bridge.flight import FlightError, fly
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    mixers = tuple(Path(m) for m in args.mixer)
-    if airframe is None:
-        airframe, generated = _generated_airframe(args, build, out / "airframe")
-        mixers = mixers or generated
-    work = Path(tempfile.mkdtemp(prefix="tiltquad-sitl-"))
-    try:
-        px4run.prepare_workdir(build, airframe, work, mixers)
-    except BaseException:
-        import shutil
-
-        shutil.rmtree(work, ignore_errors=True)
-        raise
-    _say(f"PX4 working folder {work}")
-    ready = work / "bridge.ready"
-    summary = work / "bridge.json"
-    bridge_cmd = [sys.executable, "-m", "tiltquad_px4", "sitl", "bridge",
-                  "--vehicle", args.vehicle, "--instance", str(args.instance),
-                  "--seed", str(args.seed), "--rate", str(args.rate),
-                  "--gps-correlation-time", str(args.gps_correlation_time),
-                  "--plant-dt", str(args.plant_dt), "--stall-timeout", str(args.stall_timeout),
-                  "--speed", str(0.0 if args.speed is None else args.speed),
-                  "--record", str(out / "bridge.mcap"), "--summary", str(summary),
-                  "--ready-file", str(ready), "--accept-timeout", "60"]
-    if args.home:
-        bridge_cmd += ["--home", args.home]
-    if args.channel_map:
-        bridge_cmd += ["--channel-map", args.channel_map]
-    if airframe is not None:
-        bridge_cmd += ["--airframe", str(airframe.path)]
-    if args.legacy:
-        bridge_cmd += ["--legacy"]
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[2])]
-                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    bridge = px4 = client = None
-    code = 1
-    report = None
-    t0 = time.monotonic()
-    try:
-        bridge = subprocess.Popen(bridge_cmd, env=env)
-        if not px4run.wait_for_file(ready, 60.0, bridge):
-            raise UserError("the bridge did not start (see its messages above)")
-        px4_log = open(out / "px4-console.log", "wb")  # noqa: SIM115 - closed below
-        cmd = px4run.px4_command(build, work, args.instance)
-        _say(f"starting PX4: {' '.join(cmd)}")
-        px4 = subprocess.Popen(cmd, cwd=work, env=px4run.px4_environment(airframe),
-                               stdout=px4_log, stderr=subprocess.STDOUT,
-                               stdin=subprocess.DEVNULL)
-        client = _pick_client(args.client, args.instance)
-        _say(f"flight client: {client.name}; manoeuvre {maneuver.name}: {maneuver.description}")
-
-        def alive() -> bool:
-            return px4.poll() is None and bridge.poll() is None
-
-        try:
-            client.connect(timeout_s=60.0, alive=alive)
-            report = fly(client, maneuver, progress=_say, alive=alive,
-                         wall_timeout_s=max(10.0, args.timeout - (time.monotonic() - t0)))
-            code = 0
-        except FlightError as exc:
-            _say(f"flight failed: {exc}")
-            code = 1
-    except KeyboardInterrupt:
-        _say("interrupted: stopping PX4 and the bridge")
-        code = 130
-    finally:
-        if client is not None:
-            client.close()
-        if px4 is not None:
-            px4run.stop_process(px4, "PX4", progress=_say)
-            px4_log.close()
-        if bridge is not None:
-            try:             # after a good flight the bridge ends when PX4 disconnects
-                bridge.wait(15.0 if code == 0 else 2.0)
-            except subprocess.TimeoutExpired:
-                px4run.stop_process(bridge, "bridge", progress=_say)
-        ulogs = px4run.collect_ulogs(work, out)
-        bridge_summary = json.loads(summary.read_text()) if summary.exists() else None
-        if not args.keep_workdir:
-            import shutil
-
-            shutil.rmtree(work, ignore_errors=True)
-    report_dir = None
-    if not args.no_report and ulogs:
-        report_dir = _write_report(ulogs + [out / "bridge.mcap"], out / "report")
-    result = {"maneuver": maneuver.name, "px4": str(build.binary),
-              "airframe": str(airframe.path) if airframe else None,
-              "network_namespace": os.environ.get(px4run.NETNS_ENV) == "1",
-              "ulog": [str(p) for p in ulogs], "mcap": str(out / "bridge.mcap"),
-              "flight": report.as_dict() if report else None,
-              "bridge": bridge_summary,
-              "report": str(report_dir / "index.html") if report_dir else None,
-              "wall_time_s": time.monotonic() - t0}
-    (out / "run.json").write_text(json.dumps(result, indent=2) + "\n")
-    _say(f"ULog: {', '.join(map(str, ulogs)) or 'none found'}; MCAP: {out / 'bridge.mcap'}; "
-         f"summary {out / 'run.json'}")
-    if report is not None:
-        _say(f"hover: altitude error <= {report.hover_altitude_error_max_m:.3f} m, "
-             f"horizontal drift <= {report.hover_horizontal_drift_max_m:.3f} m")
-        if report.offboard_excursion_max_m is not None:
-            _say(f"offboard steps: up to {report.offboard_excursion_max_m:.2f} m from where "
-                 f"they began (PX4 holds no position in attitude offboard)")
-    if not ulogs and code == 0:
-        _say("PX4 left no ULog")
-    return code
+    return run_sitl(_run_options(args), progress=_say).code
