@@ -2,7 +2,7 @@
 
 The readings come from the project's sensor models (:mod:`tiltquad_px4.model.sensors`, thesis
 section 2.6) evaluated on the plant's truth; this module only schedules them at their rates and
-puts them in PX4's units and frames (px4-interfaces.md section 2):
+puts them in PX4's units and frames (PX4's SimulatorMavlink.cpp):
 
 - IMU (accel + gyro groups) in every HIL_SENSOR, i.e. at the sensor rate (250 Hz default);
 - magnetometer and barometer groups when their own period is due (whole groups, as PX4

@@ -1,4 +1,4 @@
-"""MAVLink 2 framing of the PX4 simulator link (px4-interfaces.md sections 1-2), via pymavlink.
+"""MAVLink 2 framing of the PX4 simulator link (PX4's SimulatorMavlink.cpp), via pymavlink.
 
 One :class:`MavlinkLink` per connection: it packs the messages a simulator sends (HIL_SENSOR,
 HIL_GPS, HIL_STATE_QUATERNION, HEARTBEAT, COMMAND_ACK) and parses what arrives, keeping only

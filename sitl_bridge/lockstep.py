@@ -1,4 +1,4 @@
-"""When the simulator must wait for PX4 (px4-interfaces.md sections 1.3 and 9).
+"""When the simulator must wait for PX4 (PX4's SimulatorMavlink.cpp, PX4's lockstep_scheduler).
 
 Real PX4 SITL (lockstep scheduler) behaves like this:
 

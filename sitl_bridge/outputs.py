@@ -1,4 +1,4 @@
-"""PX4's HIL_ACTUATOR_CONTROLS ``controls[]`` -> PWM of our actuators (px4-interfaces.md 2.5, 9).
+"""PX4's HIL_ACTUATOR_CONTROLS ``controls[]`` -> PWM of our actuators (PX4's pwm_out_sim).
 
 Two eras:
 
@@ -29,7 +29,7 @@ import numpy as np
 from tiltquad_px4.errors import UserError
 
 __all__ = ["N_CONTROLS", "ActuatorCommands", "ControlCounters", "OutputMap",
-           "airframe_mixer"]
+           "airframe_mixer", "read_airframe"]
 
 #: number of controls[] in HIL_ACTUATOR_CONTROLS
 N_CONTROLS = 16
@@ -40,6 +40,18 @@ FUNC_SERVO1 = 201
 _PARAM_RE = re.compile(
     r"^\s*param\s+(?:set-default|set)\s+(?P<name>[A-Z0-9_]+)\s+(?P<value>\S+)")
 _MIXER_RE = re.compile(r"^\s*set\s+MIXER\s+(?P<name>\S+)")
+
+
+def read_airframe(path: Path) -> str:
+    """The text of airframe file ``path`` (of ``--airframe``); :class:`UserError` when it
+    cannot be read or is not text."""
+    try:
+        return path.read_text()
+    except UnicodeDecodeError:
+        raise UserError(f"--airframe {path}: not a text file (a PX4 airframe is a shell "
+                        f"script)") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read airframe: {exc.strerror}") from exc
 
 
 def airframe_mixer(text: str) -> str | None:
@@ -111,13 +123,7 @@ class OutputMap:
         order (motors first).
         """
         path = Path(path)
-        try:
-            text = path.read_text()
-        except UnicodeDecodeError:
-            raise UserError(f"--airframe {path}: not a text file (a PX4 airframe is a shell "
-                            f"script)") from None
-        except OSError as exc:
-            raise UserError(f"{path}: cannot read airframe: {exc.strerror}") from exc
+        text = read_airframe(path)
         funcs: dict[int, tuple[int, int]] = {}     # channel -> (function, line)
         for lineno, line in enumerate(text.splitlines(), 1):
             m = _PARAM_RE.match(line.split("#", 1)[0])

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from sitl_bridge.outputs import airframe_mixer
+from sitl_bridge.outputs import airframe_mixer, read_airframe
 from tiltquad_px4.errors import UserError
 
 __all__ = ["NETNS_ENV", "ULOG_NAME", "Airframe", "Px4Build", "collect_ulogs", "exit_status",
@@ -80,14 +80,7 @@ class Airframe:
         if not m:
             raise UserError(f"--airframe {p}: PX4 airframe files are named NNNNN_model "
                             f"(number = SYS_AUTOSTART), e.g. 22100_tiltquad_aliv3")
-        try:
-            text = p.read_text()
-        except UnicodeDecodeError:
-            raise UserError(f"--airframe {p}: not a text file (a PX4 airframe is a shell "
-                            f"script)") from None
-        except OSError as exc:
-            raise UserError(f"--airframe {p}: cannot read: {exc.strerror}") from exc
-        return cls(p, int(m[1]), m[2], airframe_mixer(text))
+        return cls(p, int(m[1]), m[2], airframe_mixer(read_airframe(p)))
 
 
 def prepare_workdir(build: Px4Build, airframe: Airframe | None, workdir: Path,

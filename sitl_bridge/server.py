@@ -1,6 +1,6 @@
 """The bridge: a TCP server PX4 SITL connects to, stepping our plant as PX4's simulator.
 
-PX4 is the TCP client (px4-interfaces.md 1.1); the bridge listens on ``host:port+instance``
+PX4 is the TCP client (PX4's SimulatorMavlink.cpp); the bridge listens on ``host:port+instance``
 (127.0.0.1:4560 by default), waits for PX4's HEARTBEAT, then each sensor period steps the plant
 (``substeps`` plant steps, e.g. 4 x 1 ms), sends the sensor messages of the new time and reads
 PX4's answers; in lockstep it waits for PX4's actuator message whenever one is due

@@ -1,4 +1,4 @@
-"""MAVLink framing of the simulator link (px4-interfaces.md 2.1-2.4) and robustness to garbage."""
+"""MAVLink framing of the simulator link (PX4's SimulatorMavlink.cpp) and robustness to garbage."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def _parse(data: bytes):
 
 
 def test_field_groups_are_pxs_tests():
-    # PX4 tests (flags & G) == G with these groups (px4-interfaces.md 2.1)
+    # PX4 tests (flags & G) == G with these groups (SimulatorMavlink.cpp)
     assert ACCEL_FIELDS == 7 and GYRO_FIELDS == 56 and MAG_FIELDS == 448
     assert BARO_FIELDS == 6656 == 512 + 2048 + 4096
 

@@ -1,4 +1,4 @@
-"""When the bridge waits for PX4 (px4-interfaces.md 1.3, 9): PX4 answers from about 1 s on and
+"""When the bridge waits for PX4 (PX4's SimulatorMavlink.cpp): PX4 answers from about 1 s on and
 at most once per 4000 us, echoing the triggering time_usec. A wait must always be answered."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """controls[] -> PWM for modern PX4 (output functions) and legacy PX4 (mixer outputs),
-px4-interfaces.md 2.5 and 9; output maps from the generated airframes."""
+PX4's pwm_out_sim; output maps from the generated airframes."""
 
 from __future__ import annotations
 

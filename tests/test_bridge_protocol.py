@@ -1,5 +1,5 @@
 """The bridge over real TCP on 127.0.0.1 against a hand-written PX4 client: handshake,
-message rates, lockstep as a real PX4 behaves (px4-interfaces.md 1.2, 1.3, 9), stalls,
+message rates, lockstep as a real PX4 behaves (SimulatorMavlink.cpp), stalls,
 disconnects, garbage, bad controls, port in use."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """HIL_SENSOR / HIL_GPS / HIL_STATE_QUATERNION content checked against the model over TCP:
 at rest level accel ~ (0, 0, -9.81) m/s^2, pressure = ISA at the home altitude (eq. 2.6.6),
 mag = configured NED field rotated into the body (eq. 2.6.5); all motors full -> the plant
-climbs and the pressure falls (px4-interfaces.md 2.1-2.3)."""
+climbs and the pressure falls (PX4's SimulatorMavlink.cpp)."""
 
 from __future__ import annotations
 

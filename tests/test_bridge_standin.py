@@ -1,5 +1,5 @@
 """The reference peer (PX4 TEST STAND-IN) reproduces what a real PX4 SITL does
-(px4-interfaces.md section 9) and the bridge copes with it over TCP: late first reply, the
+(as real PX4 SITL builds do) and the bridge copes with it over TCP: late first reply, the
 250 Hz reply cap with a 1 kHz sensor step, stale constant sensors; lockstep is deterministic."""
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """TEST STAND-IN for PX4 SITL -- not a PX4 replacement, not an autopilot for real vehicles.
 
 A small MAVLink client shipped with the tests that speaks PX4's side of the simulator link as
-px4-interfaces.md section 1 describes and reproduces the behaviours a real PX4 SITL showed
-(section 9), so that the bridge cannot pass against it and fail against PX4:
+PX4's SimulatorMavlink.cpp implements it and reproduces the behaviours real PX4 SITL builds
+(v1.13.3, v1.16.1) showed, so that the bridge cannot pass against it and fail against PX4:
 
 - connects to the simulator as the TCP client (retrying), sends one HEARTBEAT (type 0,
   autopilot 12) and COMMAND_LONG 511 asking for HIL_STATE_QUATERNION every 5000 us;

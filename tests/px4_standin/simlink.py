@@ -1,4 +1,4 @@
-"""PX4's side of the simulator link (px4-interfaces.md 1.1-1.3, 9) -- TEST STAND-IN."""
+"""PX4's side of the simulator link (PX4's SimulatorMavlink.cpp) -- TEST STAND-IN."""
 
 from __future__ import annotations
 

@@ -181,18 +181,25 @@ def _check_bridge_options(args) -> None:
                                ("--gps-correlation-time", args.gps_correlation_time,
                                 "at_least")):
         check_number(option, value, **{low: 0.0})
-    for option, path in (("--record", None if args.no_record else args.record),
+    for option, path in (("--record", _record_path(args)),
                          ("--summary", args.summary), ("--ready-file", args.ready_file)):
         if path is not None:
             check_new_file(option, path)
 
 
+def _record_path(args) -> str | None:
+    """--record, or its default bridge-YYYYmmdd-HHMMSS.mcap (None: --no-record)."""
+    if args.no_record:
+        return None
+    if args.record is None:
+        args.record = _dt.datetime.now().strftime("bridge-%Y%m%d-%H%M%S.mcap")
+    return args.record
+
+
 def _bridge_config(args):
     from sitl_bridge import BridgeConfig, Home
 
-    record = None
-    if not args.no_record:
-        record = args.record or _dt.datetime.now().strftime("bridge-%Y%m%d-%H%M%S.mcap")
+    record = _record_path(args)
     return BridgeConfig(
         host=args.host, port=args.port, instance=args.instance, lockstep=not args.free_run,
         sensor_rate_hz=args.rate, plant_dt=args.plant_dt,
