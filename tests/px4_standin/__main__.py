@@ -97,6 +97,31 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     instance = opts["i"]
     env = os.environ
+    ap = _autopilot(env)
+    ap.params.values["MAV_SYS_ID"] = float(instance + 1)
+    stop = {"flag": False}
+
+    def _stop(signum, frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    host = env.get("PX4_SIM_HOSTNAME", "localhost")
+    port = int(env.get("PX4_STANDIN_SIM_PORT", 4560 + instance))
+    _info(f"Waiting for simulator to accept connection on TCP port {port}")
+    try:
+        sock = connect(host, port, timeout_s=float(env.get("PX4_STANDIN_CONNECT_TIMEOUT", 60)))
+    except OSError as exc:
+        _err(f"simulator connection failed: {exc}")
+        return 1
+    _info(f"Simulator connected on TCP port {port}.")
+    _StandIn(ap, sock, instance, env).serve(stop)
+    return 0
+
+
+def _autopilot(env) -> StandInAutopilot:
+    """The autopilot of the airframe PX4_SYS_AUTOSTART / PX4_SIM_MODEL names: its output
+    functions, legacy or modern conventions, the mixer v1.13's rc.interface would load."""
     airframe = find_airframe(env.get("PX4_SYS_AUTOSTART"), env.get("PX4_SIM_MODEL"))
     legacy = env.get("PX4_STANDIN_LEGACY") == "1"
     functions = None
@@ -114,110 +139,120 @@ def main(argv: list[str] | None = None) -> int:
         if m and Path(f"etc/mixers/{m[1]}.main.mix").is_file():
             mixer = f"etc/mixers/{m[1]}.main.mix"       # as v1.13's rc.interface loads it
     _info(f"mixer {mixer or 'generated ALIV3 main8 (control allocation equivalent)'}")
-    ap = StandInAutopilot(vehicle, functions, legacy=legacy, mixer_path=mixer)
-    system_id = instance + 1
-    ap.params.values["MAV_SYS_ID"] = float(system_id)
-    stop = {"flag": False}
+    return StandInAutopilot(vehicle, functions, legacy=legacy, mixer_path=mixer)
 
-    def _stop(signum, frame):
-        stop["flag"] = True
 
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    host = env.get("PX4_SIM_HOSTNAME", "localhost")
-    port = int(env.get("PX4_STANDIN_SIM_PORT", 4560 + instance))
-    _info(f"Waiting for simulator to accept connection on TCP port {port}")
-    try:
-        sock = connect(host, port, timeout_s=float(env.get("PX4_STANDIN_CONNECT_TIMEOUT", 60)))
-    except OSError as exc:
-        _err(f"simulator connection failed: {exc}")
-        return 1
-    _info(f"Simulator connected on TCP port {port}.")
-    sim = SimulatorLink(sock, system_id)
-    sim.handshake()
-    gate = ReplyGate()
-    off = int(env.get("PX4_STANDIN_UDP_OFFSET", 0))
-    links: list[UdpLink] = []
-    telem = None
-    mission = Mission(env["PX4_STANDIN_MISSION"], ap) if env.get("PX4_STANDIN_MISSION") else None
-    stamp = _dt.datetime.now(_dt.timezone.utc)
-    log_path = Path("log") / stamp.strftime("%Y-%m-%d") / (stamp.strftime("%H_%M_%S") + ".ulg")
-    ulog = ULogWriter(log_path, params=ap.params.values)
-    _info(f"Opened full log file: {log_path}")
-    lean = env.get("PX4_STANDIN_LEAN") == "1"     # protocol only (benchmarks)
-    n_sensor = n_replies = 0
-    last_log_t = -1.0
-    next_hb_t = 600.0
-    exit_code = 0
-    try:
-        while not stop["flag"]:
-            rlist = [sock] + [lk.sock for lk in links]
-            try:
-                r, _, _ = select.select(rlist, [], [], 1.0)
-            except InterruptedError:
-                continue
-            if not r:
-                _info("poll timeout 0, 22")      # what PX4 prints when sensors stop
-                continue
-            if sock in r:
-                msgs = sim.receive(0.0)
-                if msgs is None:
+class _StandIn:
+    """The connected stand-in: the simulator link, the MAVLink UDP links, the ULog."""
+
+    def __init__(self, ap: StandInAutopilot, sock, instance: int, env) -> None:
+        self.ap, self.sock, self.instance, self.env = ap, sock, instance, env
+        self.system_id = instance + 1
+        self.sim = SimulatorLink(sock, self.system_id)
+        self.sim.handshake()
+        self.gate = ReplyGate()
+        self.off = int(env.get("PX4_STANDIN_UDP_OFFSET", 0))
+        self.links: list[UdpLink] = []
+        self.telem = None
+        self.mission = Mission(env["PX4_STANDIN_MISSION"], ap) \
+            if env.get("PX4_STANDIN_MISSION") else None
+        stamp = _dt.datetime.now(_dt.timezone.utc)
+        log_path = Path("log") / stamp.strftime("%Y-%m-%d") / (stamp.strftime("%H_%M_%S")
+                                                               + ".ulg")
+        self.ulog = ULogWriter(log_path, params=ap.params.values)
+        _info(f"Opened full log file: {log_path}")
+        self.lean = env.get("PX4_STANDIN_LEAN") == "1"     # protocol only (benchmarks)
+        self.n_sensor = self.n_replies = self.logged = 0
+        self.last_log_t = -1.0
+        self.next_hb_t = 600.0
+
+    def serve(self, stop: dict) -> None:
+        """Until SIGINT/SIGTERM, the simulator's disconnect or the mission's end."""
+        ap = self.ap
+        try:
+            while not stop["flag"]:
+                try:
+                    r, _, _ = select.select([self.sock] + [lk.sock for lk in self.links],
+                                            [], [], 1.0)
+                except InterruptedError:
+                    continue
+                if not r:
+                    _info("poll timeout 0, 22")      # what PX4 prints when sensors stop
+                    continue
+                if self.sock in r and not self._on_simulator():
                     _info("simulator disconnected")
                     break
-                for m in msgs:
-                    kind = m.get_msgId()
-                    if kind == 107:                      # HIL_SENSOR
-                        if getattr(m, "id", 0) != 0:
-                            continue
-                        n_sensor += 1
-                        if lean:
-                            ap.t = m.time_usec / 1e6
-                        else:
-                            ap.on_hil_sensor(m)
-                        t = ap.t
-                        if gate.should_reply(m.time_usec):
-                            sim.send(sim.actuator_controls(m.time_usec, ap.controls(), ap.armed))
-                            n_replies += 1
-                        if t >= next_hb_t:
-                            next_hb_t += 600.0
-                            sim.send(sim.heartbeat(ap.armed))
-                        if not links:
-                            links = [UdpLink(14580 + instance + off, 14540 + instance + off,
-                                             system_id),
-                                     UdpLink(18570 + instance + off, 14550 + off, system_id)]
-                            telem = Telemetry(ap, links, system_id)
-                            _info("MAVLink links up (127.0.0.1)")
-                        telem.tick(t)
-                        if mission is not None:
-                            mission.tick(t)
-                        if t - last_log_t >= 0.02:
-                            last_log_t = t
-                            _log(ulog, ap, m.time_usec)
-                    elif kind == 113:                    # HIL_GPS
-                        ap.on_hil_gps(m)
-            for lk in links:
-                if lk.sock in r:
-                    for m in lk.receive():
-                        try:
-                            telem.handle(lk, m)
-                        except (ValueError, TypeError, OverflowError) as exc:
-                            _err(f"bad {m.get_type()} ignored: {exc}")
-            while ap.messages and len(ap.messages) > getattr(main, "_logged", 0):
-                idx = getattr(main, "_logged", 0)
-                main._logged = idx + 1
-                ulog.log(int(ap.t * 1e6), ap.messages[idx])
-                _info(ap.messages[idx])
-            if mission is not None and mission.done and env.get("PX4_STANDIN_EXIT_AFTER_MISSION"):
-                _info("mission complete")
-                break
-    finally:
-        ulog.close()
-        sock.close()
-        for lk in links:
-            lk.close()
-        _info(f"exiting: {n_sensor} HIL_SENSOR, {n_replies} HIL_ACTUATOR_CONTROLS, "
-              f"stale sensors: {','.join(ap.sensors_stale) or 'none'}")
-    return exit_code
+                self._on_api(r)
+                self._log_messages()
+                if self.mission is not None and self.mission.done and \
+                        self.env.get("PX4_STANDIN_EXIT_AFTER_MISSION"):
+                    _info("mission complete")
+                    break
+        finally:
+            self.ulog.close()
+            self.sock.close()
+            for lk in self.links:
+                lk.close()
+            _info(f"exiting: {self.n_sensor} HIL_SENSOR, {self.n_replies} "
+                  f"HIL_ACTUATOR_CONTROLS, stale sensors: {','.join(ap.sensors_stale) or 'none'}")
+
+    def _on_simulator(self) -> bool:
+        """Handle the simulator's messages; False when it disconnected."""
+        msgs = self.sim.receive(0.0)
+        if msgs is None:
+            return False
+        for m in msgs:
+            kind = m.get_msgId()
+            if kind == 107 and getattr(m, "id", 0) == 0:      # HIL_SENSOR
+                self._on_sensor(m)
+            elif kind == 113:                                 # HIL_GPS
+                self.ap.on_hil_gps(m)
+        return True
+
+    def _on_sensor(self, m) -> None:
+        ap, sim = self.ap, self.sim
+        self.n_sensor += 1
+        if self.lean:
+            ap.t = m.time_usec / 1e6
+        else:
+            ap.on_hil_sensor(m)
+        t = ap.t
+        if self.gate.should_reply(m.time_usec):
+            sim.send(sim.actuator_controls(m.time_usec, ap.controls(), ap.armed))
+            self.n_replies += 1
+        if t >= self.next_hb_t:
+            self.next_hb_t += 600.0
+            sim.send(sim.heartbeat(ap.armed))
+        if not self.links:
+            i, off, sid = self.instance, self.off, self.system_id
+            self.links = [UdpLink(14580 + i + off, 14540 + i + off, sid),
+                          UdpLink(18570 + i + off, 14550 + off, sid)]
+            self.telem = Telemetry(ap, self.links, sid)
+            _info("MAVLink links up (127.0.0.1)")
+        self.telem.tick(t)
+        if self.mission is not None:
+            self.mission.tick(t)
+        if t - self.last_log_t >= 0.02:
+            self.last_log_t = t
+            _log(self.ulog, ap, m.time_usec)
+
+    def _on_api(self, readable: list) -> None:
+        for lk in self.links:
+            if lk.sock in readable:
+                for m in lk.receive():
+                    try:
+                        self.telem.handle(lk, m)
+                    except (ValueError, TypeError, OverflowError) as exc:
+                        _err(f"bad {m.get_type()} ignored: {exc}")
+
+    def _log_messages(self) -> None:
+        """The autopilot's new messages into the ULog and the console."""
+        ap = self.ap
+        while len(ap.messages) > self.logged:
+            text = ap.messages[self.logged]
+            self.logged += 1
+            self.ulog.log(int(ap.t * 1e6), text)
+            _info(text)
 
 
 def _log(ulog: ULogWriter, ap, t_us: int) -> None:
