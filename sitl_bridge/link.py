@@ -1,4 +1,4 @@
-"""MAVLink 2 framing of the PX4 simulator link (px4-interfaces.md sections 1-2), via pymavlink.
+"""MAVLink 2 framing of the PX4 simulator link (PX4's SimulatorMavlink.cpp), via pymavlink.
 
 One :class:`MavlinkLink` per connection: it packs the messages a simulator sends (HIL_SENSOR,
 HIL_GPS, HIL_STATE_QUATERNION, HEARTBEAT, COMMAND_ACK) and parses what arrives, keeping only
@@ -19,6 +19,12 @@ from dataclasses import asdict, dataclass
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+__all__ = ["ACCEL_FIELDS", "BARO_FIELDS", "CMD_SET_MESSAGE_INTERVAL",
+           "DIFF_PRESSURE_FIELDS", "GYRO_FIELDS", "MAG_FIELDS", "MODE_ARMED",
+           "MSG_COMMAND_LONG", "MSG_HEARTBEAT", "MSG_HIL_ACTUATOR_CONTROLS",
+           "MSG_HIL_GPS", "MSG_HIL_SENSOR", "MSG_HIL_STATE_QUATERNION", "RESET_FIELDS",
+           "LinkCounters", "MavlinkLink", "mavlink2"]
 
 #: HIL_SENSOR ``fields_updated`` groups that PX4 tests as ``(flags & G) == G``
 ACCEL_FIELDS = 1 | 2 | 4

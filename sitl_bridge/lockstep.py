@@ -1,4 +1,4 @@
-"""When the simulator must wait for PX4 (px4-interfaces.md sections 1.3 and 9).
+"""When the simulator must wait for PX4 (PX4's SimulatorMavlink.cpp, PX4's lockstep_scheduler).
 
 Real PX4 SITL (lockstep scheduler) behaves like this:
 
@@ -18,6 +18,8 @@ the newest reply resets the count, so the policy follows PX4's phase instead of 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+__all__ = ["LockstepPolicy", "LockstepStall"]
 
 
 class LockstepStall(RuntimeError):
