@@ -21,6 +21,7 @@ it stops both, keeps what they recorded and writes ``run.json``.  The output fol
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -237,13 +238,17 @@ def generated_airframe(vehicle: str, legacy: bool, build: px4run.Px4Build, folde
     return airframe, mixers
 
 
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
 def console_tail(path: Path, n: int = 6, errors: bool = False) -> list[str]:
-    """The last ``n`` lines of PX4's console (``errors``: of its ERROR lines, when any)."""
+    """The last ``n`` lines of PX4's console (``errors``: of its ERROR lines, when any), with
+    the terminal colour codes PX4 writes (``px4_log.cpp``) removed."""
     try:
-        lines = path.read_text(errors="replace").splitlines()
+        text = path.read_text(errors="replace")
     except OSError:
         return []
-    lines = [ln.rstrip() for ln in lines if ln.strip()]
+    lines = [ln.rstrip() for ln in _ANSI.sub("", text).splitlines() if ln.strip()]
     if errors:
         wrong = [ln for ln in lines if "ERROR" in ln or "error" in ln.lower()]
         lines = wrong or lines

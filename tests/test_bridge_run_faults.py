@@ -108,3 +108,15 @@ def test_timeout_caps_the_whole_run(tmp_path):
     listed_files_exist(record)
     assert record["bridge"][0]["end_reason"] == "PX4 disconnected"
     read_recording(out / "bridge.mcap")
+
+
+def test_console_tail_drops_px4_colour_codes(tmp_path):
+    """PX4 colours its console (px4_log.cpp writes ANSI SGR codes); the tail shows plain text."""
+    from sitl_bridge.run import console_tail
+
+    log = tmp_path / "px4-console.log"
+    log.write_text("INFO  [commander] \x1b[32mReady for takeoff!\x1b[0m\n\n"
+                   "\x1b[1;31mERROR [simulator] failed\x1b[0m\n")
+    assert console_tail(log) == ["INFO  [commander] Ready for takeoff!",
+                                 "ERROR [simulator] failed"]
+    assert console_tail(log, errors=True) == ["ERROR [simulator] failed"]
