@@ -21,7 +21,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from tiltquad_px4.model.actuators import motor_speed_command, servo_angle_target, servo_hold
-from tiltquad_px4.model.dynamics import Plant, _rhs
+from tiltquad_px4.model.dynamics import Plant, rhs
 from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.recording import Recorder
@@ -47,7 +47,7 @@ class IvpPlant(Plant):
         dx = np.empty_like(x)
 
         def f(_t: float, y: np.ndarray) -> np.ndarray:
-            _rhs(y, w_cmd, a_tgt, a.body, a.rotors, a.motors, a.servos, dx)
+            rhs(y, w_cmd, a_tgt, a.body, a.rotors, a.motors, a.servos, dx)
             return dx.copy()
 
         for _ in range(n):

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from tiltquad_px4.model.actuators import motor_speed_command, servo_angle_target
-from tiltquad_px4.model.dynamics import BatchPlant, Plant, _rhs
+from tiltquad_px4.model.dynamics import BatchPlant, Plant, rhs
 from tiltquad_px4.model.linear import hover_trim
 from tiltquad_px4.model.vehicle import load_vehicle
 
@@ -63,7 +63,7 @@ def main() -> int:
     dx = np.empty(a.n_state)
 
     def f(_t: float, x: np.ndarray) -> np.ndarray:
-        _rhs(x, w_cmd, a_tgt, a.body, a.rotors, a.motors, a.servos, dx)
+        rhs(x, w_cmd, a_tgt, a.body, a.rotors, a.motors, a.servos, dx)
         return dx.copy()
 
     nm, ns = a.n_motors, a.n_servos

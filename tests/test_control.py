@@ -20,10 +20,9 @@ from tiltquad_px4.gnc.control import (
     design_lqr,
     loop_margins,
     lqr,
-    quaternion_error,
 )
-from tiltquad_px4.model.dynamics import quaternion_from_euler
 from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.rotations import quaternion_error, quaternion_from_euler
 from tiltquad_px4.model.vehicle import load_vehicle
 
 

@@ -7,16 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from tiltquad_px4.model.dynamics import (
-    BatchPlant,
-    Plant,
+from tiltquad_px4.model.dynamics import BatchPlant, Plant, forces_moments
+from tiltquad_px4.model.linear import hover_trim, state_derivative
+from tiltquad_px4.model.rotations import (
     euler_rate_matrix,
-    forces_moments,
+    ned_to_body,
     quaternion_from_euler,
     rotation_from_euler,
     rotation_matrix,
 )
-from tiltquad_px4.model.linear import hover_trim, state_derivative
 from tiltquad_px4.model.vehicle import load_vehicle
 
 from .conftest import DATA
@@ -204,8 +203,6 @@ def test_all_tilt_vehicle_translates_without_tilting_core():
 
 
 def test_ned_to_body_is_the_transposed_rotation_matrix():
-    from tiltquad_px4.model.dynamics import ned_to_body, rotation_matrix
-
     rng = np.random.default_rng(3)
     for _ in range(200):
         q = rng.normal(size=4)

@@ -17,7 +17,7 @@ from tiltquad_px4.gnc.estimation import (
     ThesisAttitudeEkf,
     magnetometer_angles,
 )
-from tiltquad_px4.model.dynamics import (
+from tiltquad_px4.model.rotations import (
     euler_from_quaternion,
     quaternion_from_euler,
     rotation_matrix,

@@ -9,7 +9,8 @@ import pytest
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.model import rebalancing as rb
-from tiltquad_px4.model.dynamics import forces_moments, rotation_from_euler
+from tiltquad_px4.model.dynamics import forces_moments
+from tiltquad_px4.model.rotations import rotation_from_euler
 from tiltquad_px4.model.vehicle import load_vehicle
 
 from .conftest import DATA

@@ -17,7 +17,6 @@ import numpy as np
 from tests.px4_standin.control import FlightController
 from tests.px4_standin.estimator import StandInEstimator
 from tests.px4_standin.simlink import StaleDetector
-from tiltquad_px4.model.dynamics import quaternion_from_euler
 
 EARTH_RADIUS_M = 6378137.0
 #: PX4 custom main modes / AUTO sub modes
@@ -340,6 +339,3 @@ class StandInAutopilot:
         if self.mode == "land":
             return LANDED_LANDING
         return LANDED_IN_AIR
-
-    def euler_quaternion(self, roll: float, pitch: float, yaw: float) -> np.ndarray:
-        return quaternion_from_euler(roll, pitch, yaw)

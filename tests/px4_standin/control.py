@@ -15,35 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from tiltquad_px4.gnc.control import CascadeController, CascadeGains
+from tiltquad_px4.model.rotations import cross, quaternion_from_matrix
 from tiltquad_px4.px4.mixer_file import read_mixer_file
 
 #: the generated 8-output mixer of the built-in ALIV3
 DEFAULT_MIXER = Path(__file__).resolve().parents[2] / "mixers" / "tilt_quad_main8.main.mix"
-
-
-def cross3(a, b) -> np.ndarray:
-    """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
-def quaternion_from_matrix(R) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    return q / np.linalg.norm(q)
 
 
 class FastMixer:
@@ -139,9 +115,9 @@ class FlightController:
         norm = float(np.linalg.norm(f))
         z_b = -f / norm
         x_c = np.array([math.cos(yaw_sp), math.sin(yaw_sp), 0.0])
-        y_b = cross3(z_b, x_c)
+        y_b = cross(z_b, x_c)
         y_b /= np.linalg.norm(y_b)
-        x_b = cross3(y_b, z_b)
+        x_b = cross(y_b, z_b)
         q_sp = quaternion_from_matrix(np.column_stack([x_b, y_b, z_b]))
         return q_sp, self.thrust_model.command(norm)
 

@@ -17,7 +17,7 @@ from tiltquad_px4.gnc.estimation import (
     ComplementaryGains,
     QuaternionAttitudeFilter,
 )
-from tiltquad_px4.model.dynamics import rotation_matrix
+from tiltquad_px4.model.rotations import rotation_matrix
 
 
 class AxisFilter:

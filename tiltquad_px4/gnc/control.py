@@ -15,6 +15,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from tiltquad_px4.errors import UserError
+from tiltquad_px4.model.rotations import quaternion_error
 
 #: sub-state indices into the 12-state vector
 ATTITUDE_STATES = (0, 1, 2, 6, 7, 8)
@@ -299,18 +300,6 @@ class CascadeGains:
     vz_i: float = 0.03
     vz_max: float = 2.0
     hover_thrust: float = 0.5
-
-
-def quaternion_error(q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
-    """PX4's attitude error: 2 sign(w) vec(q^-1 * q_sp), body axes [rad] (small-angle ~ angles)."""
-    w1, x1, y1, z1 = q[0], -q[1], -q[2], -q[3]
-    w2, x2, y2, z2 = q_sp
-    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
-    y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
-    z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
-    s = 2.0 if w >= 0.0 else -2.0
-    return np.array([s * x, s * y, s * z])
 
 
 class CascadeController:

@@ -9,14 +9,15 @@ the opposite sign, so :class:`ThesisAttitudeEkf` negates the reading before usin
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from tiltquad_px4.model.dynamics import (
+from tiltquad_px4.model.rotations import (
+    cross,
     euler_from_quaternion,
     quaternion_from_euler,
+    rotate_by_vector,
     rotation_matrix,
 )
 
@@ -89,31 +90,6 @@ class ThesisAttitudeEkf:
         return self.x.copy()
 
 
-def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _rotate(q: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
-    """q * exp(rotvec / 2): rotate a body->NED quaternion by a body rotation vector [rad]."""
-    ang = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
-    if ang < 1e-12:
-        return q
-    s = math.sin(ang / 2) / ang
-    out = _quat_mul(q, np.array([math.cos(ang / 2), s * rotvec[0], s * rotvec[1],
-                                 s * rotvec[2]]))
-    return out / math.sqrt(out @ out)
-
-
 @dataclass(frozen=True)
 class ComplementaryGains:
     """Gains of :class:`QuaternionAttitudeFilter` [1/s] and the accelerometer gate [m/s^2]."""
@@ -160,12 +136,12 @@ class QuaternionAttitudeFilter:
         if accel_ned is not None:
             down_n = down_n - np.asarray(accel_ned, dtype=float)
         down_n = down_n / np.linalg.norm(down_n)
-        e_b = np.cross(down_b, m_b)
+        e_b = cross(down_b, m_b)
         e_b /= np.linalg.norm(e_b)
-        e_n = np.cross(down_n, self.field_dir)
+        e_n = cross(down_n, self.field_dir)
         e_n /= np.linalg.norm(e_n)
-        Mb = np.column_stack([down_b, e_b, np.cross(down_b, e_b)])
-        Mn = np.column_stack([down_n, e_n, np.cross(down_n, e_n)])
+        Mb = np.column_stack([down_b, e_b, cross(down_b, e_b)])
+        Mn = np.column_stack([down_n, e_n, cross(down_n, e_n)])
         R = Mn @ Mb.T
         w = np.sqrt(max(1.0 + R[0, 0] + R[1, 1] + R[2, 2], 1e-12)) / 2
         self.q = np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w),
@@ -184,22 +160,22 @@ class QuaternionAttitudeFilter:
         boost = gn.startup_factor if self._t < gn.startup_s else 1.0
         self._t += dt
         # propagate with the gyro first: the magnetometer sample is the newest of the period
-        self.q = _rotate(self.q, (gyro - self.bias) * dt)
+        self.q = rotate_by_vector(self.q, (gyro - self.bias) * dt)
         R = rotation_matrix(self.q)
         err = np.zeros(3)
         if mag is not None:
             m = mag / np.linalg.norm(mag)
-            err += boost * gn.k_mag * _cross3(m, R.T @ self.field_dir)
+            err += boost * gn.k_mag * cross(m, R.T @ self.field_dir)
         an = np.linalg.norm(accel)
         ref = np.array([0.0, 0.0, self.g])
         if accel_ned is not None:
             ref = ref - accel_ned
         rn = np.linalg.norm(ref)
         if abs(an - rn) < gn.acc_gate:
-            err += boost * gn.k_acc * _cross3(-accel / an, R.T @ (ref / rn))
+            err += boost * gn.k_acc * cross(-accel / an, R.T @ (ref / rn))
         if boost == 1.0:
             self.bias -= gn.k_bias * err * dt
-        self.q = _rotate(self.q, err * dt)
+        self.q = rotate_by_vector(self.q, err * dt)
         return euler_from_quaternion(self.q)
 
     @property

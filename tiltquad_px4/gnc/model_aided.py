@@ -28,7 +28,7 @@ from tiltquad_px4.model.actuators import (
     servo_angle_target,
     servo_hold,
 )
-from tiltquad_px4.model.dynamics import R_KT, PlantArrays, _thrust_direction
+from tiltquad_px4.model.dynamics import R_KT, PlantArrays, thrust_direction
 
 N_STATE = 4
 
@@ -66,7 +66,7 @@ def _propagate(pwm: np.ndarray, dt: float, substeps: int, kt: np.ndarray, mass: 
         # mean of w^2 over the period for w = wc + d exp(-t / tau)
         mean_w2 = wc * wc + 2.0 * wc * d * (1.0 - e1) / r + d * d * (1.0 - e1 * e1) / (2.0 * r)
         w[i] = wc + d * e1
-        nx, ny, nz = _thrust_direction(rotors, i, mean_angles, 0)
+        nx, ny, nz = thrust_direction(rotors, i, mean_angles, 0)
         t = kt[i] * mean_w2 / mass
         out[0] += t * nx
         out[1] += t * ny

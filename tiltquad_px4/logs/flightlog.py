@@ -219,9 +219,6 @@ TILTQUAD_OUTPUT_NAMES = ("motor1", "motor2", "motor3", "motor4", "phi2", "phi4",
 
 def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (ZYX, rad) of body->NED quaternions ``(n, 4)`` in (w, x, y, z) order."""
-    q = np.asarray(q, dtype=float)
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.column_stack([roll, pitch, yaw])
+    from tiltquad_px4.model.rotations import euler_from_quaternion as euler_rows
+
+    return euler_rows(np.asarray(q, dtype=float).reshape(-1, 4))

@@ -3,7 +3,7 @@
 The command kernels (saturation, dead zone/band, integer PWM, static gain) are numba-compiled
 and work on packed parameter rows (see :func:`motor_row` and :func:`servo_row`) so that the
 plant step can call them; the first-order lags themselves are part of the plant's state
-derivative (``dynamics._rhs``). Plain-Python twins for single values (``steady_*``) serve
+derivative (``dynamics.rhs``). Plain-Python twins for single values (``steady_*``) serve
 trim and tests.
 """
 

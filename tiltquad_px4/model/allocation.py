@@ -25,6 +25,7 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.rotations import cross
 from tiltquad_px4.model.vehicle import Vehicle
 
 AXES = ("roll", "pitch", "yaw", "thrust")
@@ -203,7 +204,7 @@ def px4_custom_effectiveness(alloc: Allocation, positions: np.ndarray) -> np.nda
     e = alloc.effectiveness.copy()
     motors = np.flatnonzero(np.array(alloc.kinds) == "motor")
     for k, i in enumerate(motors):
-        e[0:3, i] = np.cross(positions[k], e[3:6, i])
+        e[0:3, i] = cross(positions[k], e[3:6, i])
     servos = np.flatnonzero(np.array(alloc.kinds) == "servo")
     e[3:6, servos] = 0.0
     return clean(e)

@@ -29,6 +29,19 @@ from tiltquad_px4.model.actuators import (
     servo_hold,
     servo_row,
 )
+from tiltquad_px4.model.rotations import (
+    body_to_ned,
+    cross3,
+    euler_from_quaternion,
+    ned_to_body,
+    quaternion_from_euler,
+    quaternion_of,
+    quaternion_rate,
+    rotate_about,
+    rotation_from_euler,  # noqa: F401  (still imported from here by the bridge's tests)
+    rotation_matrix,
+    yaw_of,
+)
 from tiltquad_px4.model.vehicle import Vehicle
 
 TILT_NONE, TILT_THESIS, TILT_GIMBAL = 0, 1, 2
@@ -83,19 +96,7 @@ class PlantArrays:
 
 
 @njit(cache=True, inline='always')
-def _rotate_about(kx: float, ky: float, kz: float, angle: float, vx: float, vy: float,
-                  vz: float) -> tuple[float, float, float]:
-    """Rodrigues' rotation of v about the unit axis k by ``angle`` (right hand)."""
-    c = math.cos(angle)
-    s = math.sin(angle)
-    dot = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
-    return (vx * c + (ky * vz - kz * vy) * s + kx * dot,
-            vy * c + (kz * vx - kx * vz) * s + ky * dot,
-            vz * c + (kx * vy - ky * vx) * s + kz * dot)
-
-
-@njit(cache=True, inline='always')
-def _thrust_direction(rotors: np.ndarray, i: int, alpha: np.ndarray,
+def thrust_direction(rotors: np.ndarray, i: int, alpha: np.ndarray,
                       a0: int) -> tuple[float, float, float]:
     """Unit-thrust direction of rotor ``i`` in body axes; servo j's angle is alpha[a0 + j].
 
@@ -113,8 +114,8 @@ def _thrust_direction(rotors: np.ndarray, i: int, alpha: np.ndarray,
     if model == TILT_GIMBAL:
         for k in range(int(rotors[i, R_NTILT]) - 1, -1, -1):
             o = R_TAX0 + 3 * k
-            nx, ny, nz = _rotate_about(rotors[i, o], rotors[i, o + 1], rotors[i, o + 2],
-                                       alpha[a0 + int(rotors[i, R_SERVO0 + k])], nx, ny, nz)
+            nx, ny, nz = rotate_about(rotors[i, o], rotors[i, o + 1], rotors[i, o + 2],
+                                      alpha[a0 + int(rotors[i, R_SERVO0 + k])], nx, ny, nz)
     return nx, ny, nz
 
 
@@ -132,34 +133,21 @@ def _wrench(rotors: np.ndarray, x: np.ndarray, w0: int,
         w2 = x[w0 + i] * x[w0 + i]
         t = rotors[i, R_KT] * w2
         s = -rotors[i, R_SPIN] * rotors[i, R_KQ] * w2
-        nx, ny, nz = _thrust_direction(rotors, i, x, a0)
+        nx, ny, nz = thrust_direction(rotors, i, x, a0)
         tx, ty, tz = t * nx, t * ny, t * nz
         rx, ry, rz = rotors[i, R_POS], rotors[i, R_POS + 1], rotors[i, R_POS + 2]
         fx += tx
         fy += ty
         fz += tz
-        mx += ry * tz - rz * ty + s * nx
-        my += rz * tx - rx * tz + s * ny
-        mz += rx * ty - ry * tx + s * nz
+        cx, cy, cz = cross3(rx, ry, rz, tx, ty, tz)
+        mx += cx + s * nx
+        my += cy + s * ny
+        mz += cz + s * nz
     return fx, fy, fz, mx, my, mz
 
 
-@njit(cache=True)
-def _rotation(qw: float, qx: float, qy: float, qz: float, r: np.ndarray) -> None:
-    """Body->NED rotation matrix of a unit quaternion (equals S of eq. 2.5.9, corrected)."""
-    r[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r[0, 1] = 2.0 * (qx * qy - qw * qz)
-    r[0, 2] = 2.0 * (qx * qz + qw * qy)
-    r[1, 0] = 2.0 * (qx * qy + qw * qz)
-    r[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r[1, 2] = 2.0 * (qy * qz - qw * qx)
-    r[2, 0] = 2.0 * (qx * qz - qw * qy)
-    r[2, 1] = 2.0 * (qy * qz + qw * qx)
-    r[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
-
-
 @njit(cache=True, inline='always')
-def _rhs(x: np.ndarray, w_cmd: np.ndarray, a_tgt: np.ndarray, body: np.ndarray,
+def rhs(x: np.ndarray, w_cmd: np.ndarray, a_tgt: np.ndarray, body: np.ndarray,
          rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, dx: np.ndarray) -> None:
     """State derivative: eqs. 2.5.10, 2.5.15, 2.5.17 (quaternion kinematics), 2.3.4, 2.3.5."""
     nm = rotors.shape[0]
@@ -170,25 +158,21 @@ def _rhs(x: np.ndarray, w_cmd: np.ndarray, a_tgt: np.ndarray, body: np.ndarray,
     dx[0] = x[3]
     dx[1] = x[4]
     dx[2] = x[5]
-    # R F / m + g (eq. 2.5.15), R from the quaternion
-    dx[3] = ((1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy
-             + 2.0 * (qx * qz + qw * qy) * fz) * inv_m
-    dx[4] = (2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy
-             + 2.0 * (qy * qz - qw * qx) * fz) * inv_m
-    dx[5] = (2.0 * (qx * qz - qw * qy) * fx + 2.0 * (qy * qz + qw * qx) * fy
-             + (1.0 - 2.0 * (qx * qx + qy * qy)) * fz) * inv_m + body[B_G]
+    # R F / m + g (eq. 2.5.15), R from the quaternion; quaternion kinematics
+    ax, ay, az = body_to_ned(qw, qx, qy, qz, fx, fy, fz)
+    dx[3] = ax * inv_m
+    dx[4] = ay * inv_m
+    dx[5] = az * inv_m + body[B_G]
     p, q, rr = x[10], x[11], x[12]
-    dx[6] = 0.5 * (-qx * p - qy * q - qz * rr)
-    dx[7] = 0.5 * (qw * p + qy * rr - qz * q)
-    dx[8] = 0.5 * (qw * q + qz * p - qx * rr)
-    dx[9] = 0.5 * (qw * rr + qx * q - qy * p)
+    dx[6], dx[7], dx[8], dx[9] = quaternion_rate(qw, qx, qy, qz, p, q, rr)
     hx = body[B_I] * p + body[B_I + 1] * q + body[B_I + 2] * rr
     hy = body[B_I + 3] * p + body[B_I + 4] * q + body[B_I + 5] * rr
     hz = body[B_I + 6] * p + body[B_I + 7] * q + body[B_I + 8] * rr
     # Euler: I w' = M - w x (I w)   (eq. 2.5.17)
-    ex = mx - (q * hz - rr * hy)
-    ey = my - (rr * hx - p * hz)
-    ez = mz - (p * hy - q * hx)
+    gx, gy, gz = cross3(p, q, rr, hx, hy, hz)
+    ex = mx - gx
+    ey = my - gy
+    ez = mz - gz
     iv = B_IINV
     dx[10] = body[iv] * ex + body[iv + 1] * ey + body[iv + 2] * ez
     dx[11] = body[iv + 3] * ex + body[iv + 4] * ey + body[iv + 5] * ez
@@ -229,17 +213,17 @@ def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: n
         a_tgt[j] = servo_angle_target(x[hb + j], servos[j])
     v0x, v0y, v0z = x[3], x[4], x[5]
     w0x, w0y, w0z = x[10], x[11], x[12]
-    _rhs(x, w_cmd, a_tgt, body, rotors, motors, servos, k1)
+    rhs(x, w_cmd, a_tgt, body, rotors, motors, servos, k1)
     h = 0.5 * dt
     for i in range(n):
         xt[i] = x[i] + h * k1[i]
-    _rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k2)
+    rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k2)
     for i in range(n):
         xt[i] = x[i] + h * k2[i]
-    _rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k3)
+    rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k3)
     for i in range(n):
         xt[i] = x[i] + dt * k3[i]
-    _rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k4)
+    rhs(xt, w_cmd, a_tgt, body, rotors, motors, servos, k4)
     c = dt / 6.0
     for i in range(n):
         x[i] += c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
@@ -268,12 +252,8 @@ def _ground_contact(x: np.ndarray) -> None:
     x[2] = 0.0
     if x[5] < 0.0:
         return
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    x[6] = math.cos(0.5 * yaw)
-    x[7] = 0.0
-    x[8] = 0.0
-    x[9] = math.sin(0.5 * yaw)
+    yaw = yaw_of(x[6], x[7], x[8], x[9])
+    x[6], x[7], x[8], x[9] = quaternion_of(0.0, 0.0, yaw)
     for i in (3, 4, 5, 10, 11, 12):
         x[i] = 0.0
 
@@ -296,73 +276,6 @@ def _step_batch(xb: np.ndarray, pwmb: np.ndarray, dt: float, nsteps: int, body: 
         ws = wsb[get_thread_id()]
         for _ in range(nsteps):
             _step(xb[b], pwmb[b], dt, body, rotors, motors, servos, accb[b], ws)
-
-
-# --------------------------------------------------------------------------- conversions
-
-
-def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of S = Sz(yaw) Sy(pitch) Sx(roll), eq. 2.5.5."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
-
-
-def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """(roll, pitch, yaw) in rad of a body->NED quaternion (w, x, y, z), ZYX order."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
-
-
-def rotation_matrix(q: np.ndarray) -> np.ndarray:
-    """Body->NED rotation matrix of quaternion (w, x, y, z)."""
-    r = np.empty((3, 3))
-    _rotation(float(q[0]), float(q[1]), float(q[2]), float(q[3]), r)
-    return r
-
-
-def ned_to_body(q: np.ndarray, v: np.ndarray) -> tuple[float, float, float]:
-    """S^T v (eq. 2.5.9, NED -> body) for the quaternion (w, x, y, z), in plain floats.
-
-    The same entries as :func:`rotation_matrix`, for single vectors where building the matrix
-    costs more than the product (sensor readings of one sample).
-    """
-    qw, qx, qy, qz = q.tolist()
-    vx, vy, vz = v.tolist() if isinstance(v, np.ndarray) else v
-    return ((1.0 - 2.0 * (qy * qy + qz * qz)) * vx + 2.0 * (qx * qy + qw * qz) * vy
-            + 2.0 * (qx * qz - qw * qy) * vz,
-            2.0 * (qx * qy - qw * qz) * vx + (1.0 - 2.0 * (qx * qx + qz * qz)) * vy
-            + 2.0 * (qy * qz + qw * qx) * vz,
-            2.0 * (qx * qz + qw * qy) * vx + 2.0 * (qy * qz - qw * qx) * vy
-            + (1.0 - 2.0 * (qx * qx + qy * qy)) * vz)
-
-
-def rotation_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """S(phi, theta, psi) of eq. 2.5.9 (with the corrected row 1, column 2 entry)."""
-    cf, sf = math.cos(roll), math.sin(roll)
-    ct, st = math.cos(pitch), math.sin(pitch)
-    cs, ss = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [ct * cs, cs * st * sf - cf * ss, sf * ss + cf * cs * st],
-        [ct * ss, cf * cs + sf * st * ss, cf * st * ss - cs * sf],
-        [-st, ct * sf, cf * ct],
-    ])
-
-
-def euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
-    """T(phi, theta) of eq. 2.5.12: Euler rates = T @ (p, q, r)."""
-    sf, cf = math.sin(roll), math.cos(roll)
-    tt, sec = math.tan(pitch), 1.0 / math.cos(pitch)
-    return np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf * sec, cf * sec]])
 
 
 # --------------------------------------------------------------------------- public API
@@ -388,7 +301,7 @@ def thrust_directions(v: Vehicle | PlantArrays, servo_angles: np.ndarray) -> np.
     out = np.empty((arr.n_motors, 3))
     alpha = np.asarray(servo_angles, dtype=np.float64).reshape(-1)
     for i in range(arr.n_motors):
-        out[i] = _thrust_direction(arr.rotors, i, alpha, 0)
+        out[i] = thrust_direction(arr.rotors, i, alpha, 0)
     return out
 
 
@@ -450,16 +363,23 @@ class Plant:
         velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
         rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
         at_trim: bool = False,
+        trim=None,
     ) -> None:
-        """Set the state; ``at_trim`` spins the motors at hover speed (servos at trim)."""
+        """Set the state; with a hover ``trim`` (:class:`~tiltquad_px4.model.linear.Trim`)
+        the motors spin at its speeds and the servos hold its PWM.
+
+        ``at_trim`` computes that trim here (``hover_trim``); callers that have the trim
+        already pass it instead.
+        """
         speeds = None
         servo_pwm = None
-        if at_trim:
+        if at_trim and trim is None:
             from tiltquad_px4.model.linear import hover_trim  # local: linear builds on dynamics
 
-            t = hover_trim(self.vehicle)
-            speeds = t.omega
-            servo_pwm = t.pwm[self.vehicle.n_motors :]
+            trim = hover_trim(self.vehicle)
+        if trim is not None:
+            speeds = trim.omega
+            servo_pwm = trim.pwm[self.vehicle.n_motors :]
         self.state = initial_state(
             self.arrays, position, euler, velocity, rates, speeds, servo_pwm
         )
@@ -520,6 +440,11 @@ class Plant:
     def angular_acceleration(self) -> np.ndarray:
         """Mean body angular acceleration over the last step, rad/s^2."""
         return self._acc[3:6]
+
+    @property
+    def step_accelerations(self) -> np.ndarray:
+        """:attr:`acceleration` and :attr:`angular_acceleration` of the last step, (6,)."""
+        return self._acc
 
     @property
     def on_ground(self) -> bool:

@@ -16,12 +16,12 @@ from scipy.optimize import least_squares
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.model.actuators import motor_pwm_for_speed, servo_pwm_for_angle
-from tiltquad_px4.model.dynamics import (
-    PlantArrays,
+from tiltquad_px4.model.dynamics import PlantArrays, forces_moments, thrust_directions
+from tiltquad_px4.model.rotations import (
+    cross,
     euler_rate_matrix,
-    forces_moments,
+    rotation_derivatives,
     rotation_from_euler,
-    thrust_directions,
 )
 from tiltquad_px4.model.vehicle import Vehicle
 
@@ -43,10 +43,6 @@ class Trim:
     attitude: np.ndarray  #: (roll, pitch) of the hover, rad; zero for a level hover
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def _unit_wrench(arr: PlantArrays, alpha: np.ndarray) -> np.ndarray:
     """6 x N: body [F; M] per newton of thrust of each rotor (reaction torque included)."""
     n = thrust_directions(arr, alpha)
@@ -56,7 +52,7 @@ def _unit_wrench(arr: PlantArrays, alpha: np.ndarray) -> np.ndarray:
         r = row[0:3]
         spin, kt, kq = row[6], row[7], row[8]
         w[0:3, i] = n[i]
-        w[3:6, i] = np.cross(r, n[i]) - spin * (kq / kt) * n[i]
+        w[3:6, i] = cross(r, n[i]) - spin * (kq / kt) * n[i]
     return w
 
 
@@ -143,7 +139,7 @@ def state_derivative(v: Vehicle | PlantArrays, x: np.ndarray, u: np.ndarray,
     omega = x[0:3]
     roll, pitch, yaw = x[6:9]
     dx = np.empty(12)
-    dx[0:3] = body[11:20].reshape(3, 3) @ (m - np.cross(omega, inertia @ omega))
+    dx[0:3] = body[11:20].reshape(3, 3) @ (m - cross(omega, inertia @ omega))
     dx[3:6] = rotation_from_euler(roll, pitch, yaw) @ f / body[0] + np.array([0, 0, body[1]])
     dx[6:9] = euler_rate_matrix(roll, pitch) @ omega
     dx[9:12] = x[3:6]
@@ -168,14 +164,14 @@ def _direction_derivatives(arr: PlantArrays, alpha: np.ndarray) -> np.ndarray:
             continue
         axes = [row[13:16], row[16:19]]
         if ntilt == 1:
-            out[i, sv[0]] += np.cross(axes[0], n[i])
+            out[i, sv[0]] += cross(axes[0], n[i])
         else:
             from scipy.spatial.transform import Rotation
 
             r1 = Rotation.from_rotvec(axes[0] * alpha[sv[0]]).as_matrix()
             inner = Rotation.from_rotvec(axes[1] * alpha[sv[1]]).as_matrix() @ row[3:6]
-            out[i, sv[0]] += np.cross(axes[0], n[i])
-            out[i, sv[1]] += r1 @ np.cross(axes[1], inner)
+            out[i, sv[0]] += cross(axes[0], n[i])
+            out[i, sv[1]] += r1 @ cross(axes[1], inner)
     return out
 
 
@@ -198,13 +194,13 @@ def effectiveness_analytic(v: Vehicle, trim: Trim) -> np.ndarray:
         dt_du = 2.0 * kt * w0 * kd
         dq_du = 2.0 * kq * w0 * kd
         e[3:6, i] = dt_du * n[i]
-        e[0:3, i] = dt_du * np.cross(r, n[i]) - spin * dq_du * n[i]
+        e[0:3, i] = dt_du * cross(r, n[i]) - spin * dq_du * n[i]
         t0, q0 = kt * w0**2, kq * w0**2
         for j in range(v.n_servos):
             ks = arr.servos[j, 3]
             d = dn[i, j]
             e[3:6, nm + j] += t0 * ks * d
-            e[0:3, nm + j] += ks * (t0 * np.cross(r, d) - spin * q0 * d)
+            e[0:3, nm + j] += ks * (t0 * cross(r, d) - spin * q0 * d)
     return e
 
 
@@ -232,19 +228,6 @@ def numerical_jacobians(v: Vehicle, trim: Trim, z0: float = -1.0) -> tuple[np.nd
     return a, b
 
 
-def _rotation_derivatives(roll: float, pitch: float, yaw: float) -> list[np.ndarray]:
-    """dS/droll, dS/dpitch, dS/dyaw of S = Sz(yaw) Sy(pitch) Sx(roll) (eq. 2.5.5)."""
-    cf, sf, ct, st, cs, ss = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                              np.cos(yaw), np.sin(yaw))
-    sx = np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]])
-    sy = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
-    sz = np.array([[cs, -ss, 0], [ss, cs, 0], [0, 0, 1]])
-    dsx = np.array([[0, 0, 0], [0, -sf, -cf], [0, cf, -sf]])
-    dsy = np.array([[-st, 0, ct], [0, 0, 0], [-ct, 0, -st]])
-    dsz = np.array([[-ss, -cs, 0], [cs, -ss, 0], [0, 0, 0]])
-    return [sz @ sy @ dsx, sz @ dsy @ sx, dsz @ sy @ sx]
-
-
 def analytic_ab(v: Vehicle, trim: Trim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, effectiveness) from the analytic derivatives at hover.
 
@@ -258,7 +241,7 @@ def analytic_ab(v: Vehicle, trim: Trim) -> tuple[np.ndarray, np.ndarray, np.ndar
     a[6:9, 0:3] = euler_rate_matrix(roll0, pitch0)
     a[9:12, 3:6] = np.eye(3)
     f0 = _unit_wrench(PlantArrays(v), trim.servo_angles)[0:3] @ trim.thrust
-    for k, ds in enumerate(_rotation_derivatives(roll0, pitch0, 0.0)):
+    for k, ds in enumerate(rotation_derivatives(roll0, pitch0, 0.0)):
         a[3:6, 6 + k] = ds @ f0 / v.mass
     s0 = rotation_from_euler(roll0, pitch0, 0.0)
     b = np.zeros((12, v.n_actuators))
@@ -283,7 +266,7 @@ def bv_thesis_form(v: Vehicle, trim: Trim) -> np.ndarray:
     UserError
         If the vehicle is not the thesis' "+" layout with tilting rotors 2 and 4.
     """
-    _require_thesis_layout(v)
+    require_thesis_layout(v)
     r = v.rotors[0]
     d = abs(r.position[0])
     kt, kq = r.propeller.kt, r.propeller.kq
@@ -312,7 +295,9 @@ def bv_thesis_form(v: Vehicle, trim: Trim) -> np.ndarray:
     return bv
 
 
-def _require_thesis_layout(v: Vehicle) -> None:
+def require_thesis_layout(v: Vehicle) -> None:
+    """Raise UserError unless ``v`` has the thesis' layout: 4 rotors in "+", rotors 2 and 4
+    tilting (eq. 2.5.14), servos phi2, phi4, theta2, theta4."""
     names = [s.name for s in v.servos]
     ok = (
         v.n_motors == 4

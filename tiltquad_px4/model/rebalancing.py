@@ -14,7 +14,7 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.model.actuators import motor_pwm_for_speed, servo_pwm_for_angle
-from tiltquad_px4.model.linear import _require_thesis_layout
+from tiltquad_px4.model.linear import require_thesis_layout
 from tiltquad_px4.model.vehicle import Vehicle
 
 
@@ -44,7 +44,7 @@ def _setting(v: Vehicle, thrust: list[float], phi2: float = 0.0, phi4: float = 0
 
 def _geometry(v: Vehicle) -> tuple[float, float, float]:
     """(m g0, d, K) of the ALIV3 layout."""
-    _require_thesis_layout(v)
+    require_thesis_layout(v)
     r = v.rotors[0]
     return v.mass * v.gravity, abs(r.position[0]), r.propeller.kq / r.propeller.kt
 
@@ -52,7 +52,7 @@ def _geometry(v: Vehicle) -> tuple[float, float, float]:
 def vertical(v: Vehicle, accel_up: float = 0.0) -> ActuatorSetting:
     """Vertical motion, eqs. 2.4.2-2.4.4: T = m (g0 + a_up) / 4 on every rotor, no tilt
     (``accel_up`` positive upwards; 0 gives the hover thrust m g0 / 4)."""
-    _require_thesis_layout(v)
+    require_thesis_layout(v)
     t = v.mass * (v.gravity + accel_up) / 4.0
     return _setting(v, [t] * 4)
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.model.dynamics import ned_to_body
+from tiltquad_px4.model.rotations import cross, ned_to_body
 
 #: ISA barometric formula constants of eq. 2.6.6
 BARO_SCALE_HEIGHT_M = 44330.0
@@ -71,20 +71,6 @@ def altitude_from_pressure(pressure_pa: np.ndarray | float, sea_level_pressure: 
     return BARO_SCALE_HEIGHT_M * (1.0 - ratio ** (1.0 / BARO_EXPONENT))
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of (3,) or (n, 3) arrays (faster than np.cross for small arrays)."""
-    if a.ndim == 1 and b.ndim == 1:  # one sample: plain floats beat array ops here
-        ax, ay, az = a.tolist()
-        bx, by, bz = b.tolist()
-        return np.array((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx))
-    return np.stack(
-        (a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-         a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]),
-        axis=-1,
-    )
-
-
 def _finish3(ideal: tuple[float, float, float], sigma: float, rng: np.random.Generator,
              lo: float, hi: float, resolution: float) -> tuple[float, float, float]:
     """One 3-axis reading: ideal + sigma * N(0, 1), saturated, quantised (section 2.7.4)."""
@@ -119,8 +105,8 @@ class Accelerometer:
         w = np.asarray(rates, dtype=float)
         r = np.broadcast_to(self.position, w.shape)
         return (np.asarray(specific_force_cg, dtype=float)
-                + _cross(np.asarray(angular_acceleration, dtype=float), r)
-                + _cross(w, _cross(w, r)))
+                + cross(np.asarray(angular_acceleration, dtype=float), r)
+                + cross(w, cross(w, r)))
 
     def sample(self, specific_force_cg: np.ndarray, rates: np.ndarray,
                angular_acceleration: np.ndarray) -> np.ndarray:

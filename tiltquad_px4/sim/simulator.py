@@ -38,9 +38,15 @@ from tiltquad_px4.gnc.estimation import (
     ThesisAttitudeEkf,
 )
 from tiltquad_px4.gnc.model_aided import ModelAidedAltitudeKf, ModelAidedNoise, ThrustModel
-from tiltquad_px4.model.dynamics import Plant, euler_from_quaternion, quaternion_from_euler
+from tiltquad_px4.model.dynamics import Plant
 from tiltquad_px4.model.linear import linearize
-from tiltquad_px4.model.sensors import Gps, SensorSuite, _cross
+from tiltquad_px4.model.rotations import (
+    cross,
+    euler_from_quaternion,
+    quaternion_from_euler,
+    rotation_matrix,
+)
+from tiltquad_px4.model.sensors import Gps, SensorSuite
 from tiltquad_px4.sim.scenarios import Scenario
 
 CONTROLLERS = ("lqr", "cascade")
@@ -106,22 +112,6 @@ def _period_steps(plant_rate: float, rate: float, what: str) -> int:
     if rate <= 0 or abs(n - round(n)) > 1e-9:
         raise UserError(f"{what}: {rate:g} Hz does not divide the plant rate {plant_rate:g} Hz")
     return int(round(n))
-
-
-def _quat_rotations(q: np.ndarray) -> np.ndarray:
-    """Body->NED rotation matrices of an (n, 4) array of quaternions (w, x, y, z)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    R = np.empty((q.shape[0], 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - w * z)
-    R[:, 0, 2] = 2 * (x * z + w * y)
-    R[:, 1, 0] = 2 * (x * y + w * z)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - w * x)
-    R[:, 2, 0] = 2 * (x * z - w * y)
-    R[:, 2, 1] = 2 * (y * z + w * x)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
 
 
 class ReferenceGenerator:
@@ -240,7 +230,7 @@ class Simulation:
         g = v.gravity
         tick_dt = n_tick * dt
 
-        plant.reset(position=sc.initial_position, euler=sc.initial_euler, at_trim=True)
+        plant.reset(position=sc.initial_position, euler=sc.initial_euler, trim=self.lin.trim)
         refgen = ReferenceGenerator(sc)
         field_ned = s.magnetometer.field_ned
         # estimators: both families run on the same samples; one feeds the controllers
@@ -312,14 +302,14 @@ class Simulation:
                 for k in range(n_tick):
                     plant.step(pwm, 1)
                     truth[k, :13] = plant.state[:13]
-                    truth[k, 13:19] = plant._acc
+                    truth[k, 13:19] = plant.step_accelerations
                     if (step + k + 1) % n_rec == 0:
                         self._emit_truth(emit, (step + k + 1) * dt, truth[k])
                 step += n_tick
                 t = step * dt
                 # ---- sensors: vectorised over the period
                 q = truth[:, 6:10]
-                R = _quat_rotations(q)
+                R = rotation_matrix(q)
                 sel_imu = np.arange(n_tick)[((np.arange(n_tick) + step - n_tick + 1) % n_imu) == 0]
                 Ri = R[sel_imu]
                 acc_ned = truth[sel_imu, 13:16].copy()
@@ -356,21 +346,21 @@ class Simulation:
                 w_est = gyr_m - qf.bias
                 alpha = (w_est - w_prev) / tick_dt if started else np.zeros(3)
                 w_prev = w_est
-                acc_cg = acc_m - _cross(alpha, r_imu) - _cross(w_est, _cross(w_est, r_imu))
+                acc_cg = acc_m - cross(alpha, r_imu) - cross(w_est, cross(w_est, r_imu))
                 started = True
                 # ---- attitude estimation (both), altitude estimation (both)
                 e_thesis = ekf.update(gyr_m, acc_m, mag_last)
                 e_impr = qf.update(gyr_m, acc_cg, mag_last, tick_dt, a_ned)
-                Rq = R[-1] if cfg.estimator == "truth" else _single_rotation(qf.q)
+                Rq = R[-1] if cfg.estimator == "truth" else rotation_matrix(qf.q)
                 # the mean of the period's samples belongs to the attitude half a period ago
-                acc_cg = acc_cg - _cross(w_est, acc_cg) * (0.5 * tick_dt)
+                acc_cg = acc_cg - cross(w_est, acc_cg) * (0.5 * tick_dt)
                 a_down = float(Rq[2] @ acc_cg + g)
                 kf_acc.predict(a_down, tick_dt)
                 if new_baro:
                     kf_acc.correct(baro_h)
                 # model-aided: the commanded PWM of the period through the thrust model
                 f_m = thrust_model.propagate(pwm, tick_dt)
-                f_m = f_m - _cross(w_est, f_m) * (0.5 * tick_dt)
+                f_m = f_m - cross(w_est, f_m) * (0.5 * tick_dt)
                 kf_model.update(-float(Rq[2] @ f_m), tick_dt, g - a_down,
                                 baro_h if new_baro else None)
                 if cfg.altitude_gps and step % n_gps < n_tick:
@@ -490,10 +480,6 @@ class Simulation:
             "x": float(row[0]), "y": float(row[1]), "z": float(row[2]),
             "vx": float(row[3]), "vy": float(row[4]), "vz": float(row[5]),
             "p": float(row[10]), "q": float(row[11]), "r": float(row[12])})
-
-
-def _single_rotation(q: np.ndarray) -> np.ndarray:
-    return _quat_rotations(q.reshape(1, 4))[0]
 
 
 def _state_msg(x: np.ndarray) -> dict:
