@@ -465,27 +465,50 @@ def parse_vehicle(data: dict[str, Any], source: str) -> Vehicle:
     inertia = _read_inertia(r)
     gravity = r.number("gravity", positive=True)
 
-    def named_tables(key: str, read: Any) -> dict[str, Any]:
-        t = r.table_at(key)
-        out = {}
-        for n in t.table:
-            out[n] = read(t.table_at(n), n)
-        t.used.update(t.table)
-        t.done()
-        if not out:
-            r.fail(key, "needs at least one entry")
-        return out
-
-    propellers = named_tables("propellers", _read_propeller)
-    motors = named_tables("motors", _read_motor)
+    propellers = _named_tables(r, "propellers", _read_propeller)
+    motors = _named_tables(r, "motors", _read_motor)
     servos: dict[str, Servo] = {}
     if "servos" in data:
-        servos = named_tables("servos", _read_servo)
+        servos = _named_tables(r, "servos", _read_servo)
+    rotors = _read_rotors(r, propellers, motors, servos)
+    sensors = _read_sensors(r)
+    b = sensors.barometer
+    if b.range_min >= b.range_max:
+        r.fail("sensors.barometer.range_max", "barometer range is empty")
+    r.done()
+    return Vehicle(
+        name=name,
+        description=description,
+        mass=mass,
+        inertia_matrix=inertia,
+        gravity=gravity,
+        rotors=rotors,
+        servos=tuple(servos.values()),
+        sensors=sensors,
+    )
+
+
+def _named_tables(r: _Reader, key: str, read: Any) -> dict[str, Any]:
+    """The sub-tables of table ``key``, each read by ``read(reader, name)``; at least one."""
+    t = r.table_at(key)
+    out = {}
+    for n in t.table:
+        out[n] = read(t.table_at(n), n)
+    t.used.update(t.table)
+    t.done()
+    if not out:
+        r.fail(key, "needs at least one entry")
+    return out
+
+
+def _read_rotors(r: _Reader, propellers: dict[str, Any], motors: dict[str, Any],
+                 servos: dict[str, Servo]) -> tuple[Rotor, ...]:
+    """The [[rotors]] array: unique names, and every servo driving some rotor's tilt."""
     raw_rotors = r.raw("rotors")
     if not isinstance(raw_rotors, list) or not raw_rotors:
         r.fail("rotors", "must be a non-empty array of tables ([[rotors]])")
     rotors = tuple(
-        _read_rotor(_Reader(source, f"rotors[{i}]", t), propellers, motors, servos)
+        _read_rotor(_Reader(r.source, f"rotors[{i}]", t), propellers, motors, servos)
         for i, t in enumerate(raw_rotors)
     )
     names = [ro.name for ro in rotors]
@@ -495,7 +518,11 @@ def parse_vehicle(data: dict[str, Any], source: str) -> Vehicle:
     for sname in servos:
         if sname not in used:
             r.fail(f"servos.{sname}", "this servo drives no tilt axis of any rotor")
+    return rotors
 
+
+def _read_sensors(r: _Reader) -> Sensors:
+    """The [sensors] table; rates, ranges and noise must not be negative (some not zero)."""
     s = r.table_at("sensors")
     sensors = Sensors(
         accelerometer=_read_dataclass(s.table_at("accelerometer"), Accelerometer),
@@ -515,20 +542,7 @@ def parse_vehicle(data: dict[str, Any], source: str) -> Vehicle:
             for x in vals:
                 if x < 0 or (strictly and x <= 0):
                     r.fail(f"sensors.{sec}.{f.name}", f"must be {'>' if strictly else '>='} 0")
-    b = sensors.barometer
-    if b.range_min >= b.range_max:
-        r.fail("sensors.barometer.range_max", "barometer range is empty")
-    r.done()
-    return Vehicle(
-        name=name,
-        description=description,
-        mass=mass,
-        inertia_matrix=inertia,
-        gravity=gravity,
-        rotors=rotors,
-        servos=tuple(servos.values()),
-        sensors=sensors,
-    )
+    return sensors
 
 
 def builtin_vehicles() -> list[str]:

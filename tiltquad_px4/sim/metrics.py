@@ -192,8 +192,18 @@ def lag_xcorr(t: np.ndarray, reference: np.ndarray, measured: np.ndarray,
     mg = mg - mg.mean()
     if not (np.any(rg) and np.any(mg)):
         return math.nan
+    kmax = int(min(rg.size - 1, round(max_lag_s / dt)))
+    lags, vals = _lag_correlation(rg, mg, kmax)
+    i = int(np.argmax(vals))
+    if vals[i] < min_correlation or (kmax > 0 and i in (0, len(vals) - 1)):
+        return math.nan
+    return _parabolic_peak(vals, i, float(lags[i])) * dt
+
+
+def _lag_correlation(rg: np.ndarray, mg: np.ndarray, kmax: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lags -kmax..kmax (samples) and the correlation coefficient of the zero-mean ``mg``
+    shifted by each lag against ``rg`` (FFT cross-correlation)."""
     n = rg.size
-    kmax = int(min(n - 1, round(max_lag_s / dt)))
     nfft = 1 << int(math.ceil(math.log2(2 * n)))
     spec = np.fft.rfft(mg, nfft) * np.conj(np.fft.rfft(rg, nfft))
     cc = np.fft.irfft(spec, nfft)
@@ -207,17 +217,18 @@ def lag_xcorr(t: np.ndarray, reference: np.ndarray, measured: np.ndarray,
     neg = np.clip(-lags, 0, None)
     em = cm[n - neg] - cm[pos]            # m[i + k] for i + k in [pos, n - neg)
     er = cr[n - pos] - cr[neg]            # r[i]     for i     in [neg, n - pos)
-    vals = cc[lags % nfft] / np.sqrt(np.maximum(em * er, 1e-300))
-    i = int(np.argmax(vals))
-    if vals[i] < min_correlation or (kmax > 0 and i in (0, len(vals) - 1)):
-        return math.nan
-    k = float(lags[i])
+    return lags, cc[lags % nfft] / np.sqrt(np.maximum(em * er, 1e-300))
+
+
+def _parabolic_peak(vals: np.ndarray, i: int, k: float) -> float:
+    """The lag ``k`` of the sample peak ``vals[i]`` refined by a parabola through it and its
+    neighbours (unchanged at the ends or without a maximum)."""
     if 0 < i < len(vals) - 1:
         y0, y1, y2 = vals[i - 1], vals[i], vals[i + 1]
         den = y0 - 2.0 * y1 + y2
         if den < 0:
             k += 0.5 * (y0 - y2) / den
-    return k * dt
+    return k
 
 
 @dataclass(frozen=True)
@@ -331,23 +342,7 @@ def detect_steps(t: np.ndarray, reference: np.ndarray, min_step: float,
         return []
     if angle:
         x = np.unwrap(x)
-    n = t.size
-    dx = np.diff(x)
-    # candidate steps: a run of samples whose summed change over <= max_transition_s is large
-    moving = np.abs(dx) > 0.25 * min_step
-    starts: list[tuple[int, int]] = []
-    i = 0
-    while i < n - 1:
-        if not moving[i]:
-            i += 1
-            continue
-        j = i
-        while j + 1 < n - 1 and moving[j + 1] and t[j + 2] - t[i] <= max_transition_s \
-                and np.sign(dx[j + 1]) == np.sign(dx[i]):
-            j += 1
-        if abs(x[j + 1] - x[i]) >= min_step and t[j + 1] - t[i] <= max_transition_s:
-            starts.append((i, j + 1))  # level before at i, new level from j + 1
-        i = j + 1
+    starts = _step_candidates(t, x, min_step, max_transition_s)
     steps: list[Step] = []
     for k, (i0, i1) in enumerate(starts):
         t_next = t[starts[k + 1][0]] if k + 1 < len(starts) else t[-1]
@@ -362,6 +357,29 @@ def detect_steps(t: np.ndarray, reference: np.ndarray, min_step: float,
             initial, final = float(wrap_angle(initial)), float(wrap_angle(final))
         steps.append(Step(float(t[i1]), float(t_next), initial, final))
     return steps
+
+
+def _step_candidates(t: np.ndarray, x: np.ndarray, min_step: float,
+                     max_transition_s: float) -> list[tuple[int, int]]:
+    """(index of the level before, index of the new level) of every run of samples moving
+    the same way whose summed change within ``max_transition_s`` reaches ``min_step``."""
+    n = t.size
+    dx = np.diff(x)
+    moving = np.abs(dx) > 0.25 * min_step
+    starts: list[tuple[int, int]] = []
+    i = 0
+    while i < n - 1:
+        if not moving[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n - 1 and moving[j + 1] and t[j + 2] - t[i] <= max_transition_s \
+                and np.sign(dx[j + 1]) == np.sign(dx[i]):
+            j += 1
+        if abs(x[j + 1] - x[i]) >= min_step and t[j + 1] - t[i] <= max_transition_s:
+            starts.append((i, j + 1))  # level before at i, new level from j + 1
+        i = j + 1
+    return starts
 
 
 @dataclass(frozen=True)
@@ -415,6 +433,48 @@ def _first_crossing(t: np.ndarray, u: np.ndarray, level: float, start: int) -> f
     return float(t[k - 1] + (level - u[k - 1]) * (t[k] - t[k - 1]) / (u[k] - u[k - 1]))
 
 
+def _step_window(t: np.ndarray, y: np.ndarray, t_step: float, t_end: float | None,
+                 initial: float, final: float, angle: bool
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The finite samples of [t_step, t_end] and the target; for an angle the response is
+    unwrapped onto the reference's branch and ``final`` taken the short way from ``initial``."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    t_end = float(t[-1]) if t_end is None else float(t_end)
+    w = (t >= t_step) & (t <= t_end) & np.isfinite(y)
+    tw, yw = t[w], y[w]
+    if angle and yw.size:
+        yw = np.unwrap(yw)
+        yw = yw + 2 * np.pi * np.round((initial - yw[0]) / (2 * np.pi))
+        final = initial + float(wrap_angle(final - initial))
+    return tw, yw, final
+
+
+def _rise_time(tw: np.ndarray, u: np.ndarray) -> float:
+    """10-90 % rise time of the normalised response ``u`` at ``tw`` (NaN if never 90 %)."""
+    t10 = _first_crossing(tw, u, 0.1, 0)
+    if not math.isfinite(t10):
+        return math.nan
+    k10 = int(np.searchsorted(tw, t10))
+    t90 = _first_crossing(tw, u, 0.9, max(k10 - 1, 0))
+    return t90 - t10 if math.isfinite(t90) else math.nan
+
+
+def _settling_time(tw: np.ndarray, u: np.ndarray, band: float, t_step: float) -> float:
+    """Time from ``t_step`` until ``u`` stays within 1 +- ``band`` (NaN if it leaves the
+    band at the last sample), the band crossing interpolated."""
+    outside = np.nonzero(np.abs(u - 1.0) > band)[0]
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == u.size - 1:
+        return math.nan
+    k = int(outside[-1])
+    # interpolate the band crossing between the last outside and first inside sample
+    lvl = 1.0 + band if u[k] > 1.0 else 1.0 - band
+    frac = (lvl - u[k]) / (u[k + 1] - u[k]) if u[k + 1] != u[k] else 1.0
+    return float(tw[k] + frac * (tw[k + 1] - tw[k]) - t_step)
+
+
 def step_response(t: np.ndarray, y: np.ndarray, t_step: float, initial: float, final: float,
                   t_end: float | None = None, band: float = 0.02,
                   relative_to: str = "reference", angle: bool = False) -> StepMetrics:
@@ -451,15 +511,7 @@ def step_response(t: np.ndarray, y: np.ndarray, t_step: float, initial: float, f
         raise ValueError("step of zero size")
     if relative_to not in ("reference", "final"):
         raise ValueError(f"relative_to must be 'reference' or 'final', not {relative_to!r}")
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    t_end = float(t[-1]) if t_end is None else float(t_end)
-    w = (t >= t_step) & (t <= t_end) & np.isfinite(y)
-    tw, yw = t[w], y[w]
-    if angle and yw.size:
-        yw = np.unwrap(yw)
-        yw = yw + 2 * np.pi * np.round((initial - yw[0]) / (2 * np.pi))
-        final = initial + float(wrap_angle(final - initial))
+    tw, yw, final = _step_window(t, y, t_step, t_end, initial, final, angle)
     nan = math.nan
     if tw.size < 3:
         return StepMetrics(t_step, initial, final, nan, nan, nan, nan, nan)
@@ -471,21 +523,8 @@ def step_response(t: np.ndarray, y: np.ndarray, t_step: float, initial: float, f
     if size == 0:
         return StepMetrics(t_step, initial, final, nan, nan, nan, sse, nan)
     u = (yw - initial) / size                 # normalised: 0 before, 1 at the target
-    t10 = _first_crossing(tw, u, 0.1, 0)
-    k10 = int(np.searchsorted(tw, t10)) if math.isfinite(t10) else 0
-    t90 = _first_crossing(tw, u, 0.9, max(k10 - 1, 0)) if math.isfinite(t10) else nan
-    rise = t90 - t10 if math.isfinite(t90) else nan
-    outside = np.nonzero(np.abs(u - 1.0) > band)[0]
-    if outside.size == 0:
-        settle = 0.0
-    elif outside[-1] == u.size - 1:
-        settle = nan
-    else:
-        k = int(outside[-1])
-        # interpolate the band crossing between the last outside and first inside sample
-        lvl = 1.0 + band if u[k] > 1.0 else 1.0 - band
-        frac = (lvl - u[k]) / (u[k + 1] - u[k]) if u[k + 1] != u[k] else 1.0
-        settle = float(tw[k] + frac * (tw[k + 1] - tw[k]) - t_step)
+    rise = _rise_time(tw, u)
+    settle = _settling_time(tw, u, band, t_step)
     kp = int(np.argmax(u))
     overshoot = max(0.0, float(u[kp] - 1.0) * 100.0)
     ref_out = float(wrap_angle(final)) if angle else float(final)

@@ -27,10 +27,26 @@ def plot_run(rec: Any, out_dir: Path, title: str) -> list[Path]:
     """Write attitude.png, position.png, actuators.png and estimation.png; return the paths."""
     plt = _mpl()
     out_dir = Path(out_dir)
-    tr, ref = rec["/truth/state"], rec["/reference"]
-    st, sr = _every(len(tr["t"])), _every(len(ref["t"]))
-    paths = []
+    paths = [_plot_attitude(plt, rec, out_dir, title), _plot_position(plt, rec, out_dir, title),
+             _plot_actuators(plt, rec, out_dir, title)]
+    if "/estimate/thesis" in rec and "/estimate/improved" in rec:
+        paths.append(_plot_estimation(plt, rec, out_dir, title))
+    alt_topics = [(t, lab) for t, lab in (("/estimate/accel_aided", "accelerometer-aided KF"),
+                                          ("/estimate/improved", "model-aided KF"))
+                  if t in rec and len(rec[t]["t"])]
+    if alt_topics:
+        paths.append(_plot_altitude_error(plt, rec, alt_topics, out_dir, title))
+    return paths
 
+
+def _truth_and_reference(rec: Any) -> tuple[Any, Any, slice, slice]:
+    tr, ref = rec["/truth/state"], rec["/reference"]
+    return tr, ref, _every(len(tr["t"])), _every(len(ref["t"]))
+
+
+def _plot_attitude(plt: Any, rec: Any, out_dir: Path, title: str) -> Path:
+    """Roll, pitch, yaw response against the reference (figs. 4.1-4.3)."""
+    tr, ref, st, sr = _truth_and_reference(rec)
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for ax, k in zip(axes, ("roll", "pitch", "yaw")):
         y = np.unwrap(tr[k]) if k == "yaw" else tr[k]
@@ -42,8 +58,12 @@ def plot_run(rec: Any, out_dir: Path, title: str) -> list[Path]:
     axes[0].legend(loc="upper right")
     axes[0].set_title(f"{title}: attitude")
     axes[-1].set_xlabel("time [s]")
-    paths.append(_save(fig, out_dir / "attitude.png", plt))
+    return _save(fig, out_dir / "attitude.png", plt)
 
+
+def _plot_position(plt: Any, rec: Any, out_dir: Path, title: str) -> Path:
+    """x, y and height response against the reference."""
+    tr, ref, st, sr = _truth_and_reference(rec)
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for ax, k in zip(axes, ("x", "y", "z")):
         sign = -1.0 if k == "z" else 1.0
@@ -54,8 +74,11 @@ def plot_run(rec: Any, out_dir: Path, title: str) -> list[Path]:
     axes[0].legend(loc="upper right")
     axes[0].set_title(f"{title}: position (NED)")
     axes[-1].set_xlabel("time [s]")
-    paths.append(_save(fig, out_dir / "position.png", plt))
+    return _save(fig, out_dir / "position.png", plt)
 
+
+def _plot_actuators(plt: Any, rec: Any, out_dir: Path, title: str) -> Path:
+    """Motor and servo PWM commands (fig. 5.8 layout)."""
     pwm = rec["/actuators/pwm"]
     sp = _every(len(pwm["t"]))
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -70,48 +93,51 @@ def plot_run(rec: Any, out_dir: Path, title: str) -> list[Path]:
         ax.legend(loc="upper right", fontsize=8, ncol=4)
     axes[0].set_title(f"{title}: actuator commands (fig. 5.8 layout)")
     axes[-1].set_xlabel("time [s]")
-    paths.append(_save(fig, out_dir / "actuators.png", plt))
+    return _save(fig, out_dir / "actuators.png", plt)
 
-    if "/estimate/thesis" in rec and "/estimate/improved" in rec:
-        fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
-        for ax, k in zip(axes, ("roll", "pitch", "yaw", "z", "vz")):
-            scale = DEG if k in ("roll", "pitch", "yaw") else (-1.0)
-            f = np.unwrap if k == "yaw" else (lambda a: a)
-            ax.plot(tr["t"][st], f(tr[k][st]) * scale, "k", lw=1.5, label="truth")
-            for topic, lab in (("/estimate/thesis", "thesis EKF/KF"),
-                               ("/estimate/improved", "improved")):
-                e = rec[topic]
-                se = _every(len(e["t"]))
-                ax.plot(e["t"][se], f(e[k][se]) * scale, lw=0.8, label=lab)
-            unit = "deg" if k in ("roll", "pitch", "yaw") else ("m" if k == "z" else "m/s")
-            name = {"z": "height", "vz": "climb rate"}.get(k, k)
-            ax.set_ylabel(f"{name} [{unit}]")
-            ax.grid(True, alpha=0.3)
-        axes[0].legend(loc="upper right", fontsize=8)
-        axes[0].set_title(f"{title}: estimation (figs. 4.8, 4.9)")
-        axes[-1].set_xlabel("time [s]")
-        paths.append(_save(fig, out_dir / "estimation.png", plt))
 
-    alt_topics = [(t, lab) for t, lab in (("/estimate/accel_aided", "accelerometer-aided KF"),
-                                          ("/estimate/improved", "model-aided KF"))
-                  if t in rec and len(rec[t]["t"])]
-    if alt_topics:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        for topic, lab in alt_topics:
+def _plot_estimation(plt: Any, rec: Any, out_dir: Path, title: str) -> Path:
+    """Thesis and improved estimates against the truth (figs. 4.8, 4.9)."""
+    tr, _, st, _ = _truth_and_reference(rec)
+    fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
+    for ax, k in zip(axes, ("roll", "pitch", "yaw", "z", "vz")):
+        scale = DEG if k in ("roll", "pitch", "yaw") else (-1.0)
+        f = np.unwrap if k == "yaw" else (lambda a: a)
+        ax.plot(tr["t"][st], f(tr[k][st]) * scale, "k", lw=1.5, label="truth")
+        for topic, lab in (("/estimate/thesis", "thesis EKF/KF"),
+                           ("/estimate/improved", "improved")):
             e = rec[topic]
-            for ax, k in zip(axes, ("z", "vz")):
-                err = -(np.asarray(e[k]) - np.interp(e["t"], tr["t"], tr[k]))   # up positive
-                ax.plot(e["t"], err * (100.0 if k == "z" else 1.0), lw=0.8, label=lab)
-        axes[0].axhspan(-2.0, 2.0, color="0.85", zorder=0, label="+-2 cm")
-        axes[0].set_ylabel("height error [cm]")
-        axes[1].set_ylabel("climb-rate error [m/s]")
-        for ax in axes:
-            ax.grid(True, alpha=0.3)
-        axes[0].legend(loc="upper right", fontsize=8)
-        axes[0].set_title(f"{title}: altitude estimate minus truth")
-        axes[-1].set_xlabel("time [s]")
-        paths.append(_save(fig, out_dir / "altitude_error.png", plt))
-    return paths
+            se = _every(len(e["t"]))
+            ax.plot(e["t"][se], f(e[k][se]) * scale, lw=0.8, label=lab)
+        unit = "deg" if k in ("roll", "pitch", "yaw") else ("m" if k == "z" else "m/s")
+        name = {"z": "height", "vz": "climb rate"}.get(k, k)
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(f"{title}: estimation (figs. 4.8, 4.9)")
+    axes[-1].set_xlabel("time [s]")
+    return _save(fig, out_dir / "estimation.png", plt)
+
+
+def _plot_altitude_error(plt: Any, rec: Any, topics: list[tuple[str, str]], out_dir: Path,
+                         title: str) -> Path:
+    """Height and climb-rate error of each altitude filter in ``topics`` (up positive)."""
+    tr = rec["/truth/state"]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for topic, lab in topics:
+        e = rec[topic]
+        for ax, k in zip(axes, ("z", "vz")):
+            err = -(np.asarray(e[k]) - np.interp(e["t"], tr["t"], tr[k]))   # up positive
+            ax.plot(e["t"], err * (100.0 if k == "z" else 1.0), lw=0.8, label=lab)
+    axes[0].axhspan(-2.0, 2.0, color="0.85", zorder=0, label="+-2 cm")
+    axes[0].set_ylabel("height error [cm]")
+    axes[1].set_ylabel("climb-rate error [m/s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(f"{title}: altitude estimate minus truth")
+    axes[-1].set_xlabel("time [s]")
+    return _save(fig, out_dir / "altitude_error.png", plt)
 
 
 def _save(fig: Any, path: Path, plt: Any) -> Path:

@@ -112,6 +112,20 @@ def parse_scenario(data: dict, src: str) -> Scenario:
     duration = _number(src, "duration", data["duration"])
     if duration <= 0:
         raise _fail(src, "duration", "must be > 0")
+    pos, eul = _initial(data, src)
+    steps = _steps(data, src, duration)
+    limits = _rate_limits(data, src)
+    met = _metric_flags(data, src)
+    return Scenario(
+        name=name, description=str(data.get("description", "")), duration=duration,
+        initial_position=pos, initial_euler=eul, steps=tuple(steps), rate_limits=limits,
+        drift=bool(met.get("drift", False)), altitude_drop=bool(met.get("altitude_drop", False)),
+        estimation=bool(met.get("estimation", False)), figure=str(data.get("figure", "")),
+        source=str(data.get("source", "")))
+
+
+def _initial(data: dict, src: str) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+    """[initial]: NED position (default 1 m up) and Euler angles (deg in the file, rad out)."""
     init = data.get("initial", {})
     if not isinstance(init, dict):
         raise _fail(src, "initial", "expected a table")
@@ -121,6 +135,11 @@ def parse_scenario(data: dict, src: str) -> Scenario:
     pos = _vec3(src, "initial.position", init.get("position", [0.0, 0.0, -1.0]))
     eul = tuple(math.radians(v) for v in _vec3(src, "initial.euler_deg",
                                                  init.get("euler_deg", [0.0, 0.0, 0.0])))
+    return pos, eul
+
+
+def _steps(data: dict, src: str, duration: float) -> list[ReferenceStep]:
+    """[[step]]: reference steps inside the run, angles in rad, in time order."""
     steps = []
     raw_steps = data.get("step", [])
     if not isinstance(raw_steps, list):
@@ -144,6 +163,11 @@ def parse_scenario(data: dict, src: str) -> Scenario:
         val = _number(src, f"{key}.value", s["value"])
         steps.append(ReferenceStep(t, sig, math.radians(val) if sig in ANGLE_SIGNALS else val))
     steps.sort(key=lambda st: st.time)
+    return steps
+
+
+def _rate_limits(data: dict, src: str) -> dict[str, float]:
+    """[rate_limit]: positive rate limits per signal (deg/s in the file for angles, rad/s out)."""
     limits = {}
     raw_lim = data.get("rate_limit", {})
     if not isinstance(raw_lim, dict):
@@ -155,6 +179,11 @@ def parse_scenario(data: dict, src: str) -> Scenario:
         if v <= 0:
             raise _fail(src, f"rate_limit.{sig}", "must be > 0")
         limits[sig] = math.radians(v) if sig in ANGLE_SIGNALS else v
+    return limits
+
+
+def _metric_flags(data: dict, src: str) -> dict:
+    """[metrics]: which optional metrics the run reports (true/false each)."""
     met = data.get("metrics", {})
     if not isinstance(met, dict):
         raise _fail(src, "metrics", "expected a table")
@@ -164,12 +193,7 @@ def parse_scenario(data: dict, src: str) -> Scenario:
                         "estimation)")
         if not isinstance(v, bool):
             raise _fail(src, f"metrics.{k}", "expected true or false")
-    return Scenario(
-        name=name, description=str(data.get("description", "")), duration=duration,
-        initial_position=pos, initial_euler=eul, steps=tuple(steps), rate_limits=limits,
-        drift=bool(met.get("drift", False)), altitude_drop=bool(met.get("altitude_drop", False)),
-        estimation=bool(met.get("estimation", False)), figure=str(data.get("figure", "")),
-        source=str(data.get("source", "")))
+    return met
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
