@@ -194,7 +194,7 @@ def test_all_tilt_vehicle_translates_without_tilting_core():
     v = load_vehicle(DATA / "quad_all_tilt_y.toml")
     t = hover_trim(v)
     plant = Plant(v)
-    plant.reset(position=(0, 0, -5), at_trim=True)
+    plant.reset(position=(0, 0, -5), trim=t)
     pwm = t.pwm.copy()
     pwm[4:] = 1450  # all four rotors tilt the same way about y
     plant.step(pwm, n=300)
@@ -212,3 +212,15 @@ def test_ned_to_body_is_the_transposed_rotation_matrix():
                                    atol=1e-13)
         np.testing.assert_allclose(ned_to_body(q, tuple(v)), rotation_matrix(q).T @ v, rtol=0,
                                    atol=1e-13)
+
+
+def test_reset_at_a_given_or_computed_trim_holds_the_hover(aliv3):
+    t = hover_trim(aliv3)
+    given, computed = Plant(aliv3), Plant(aliv3)
+    given.reset(position=(0, 0, -5), trim=t)
+    computed.reset(position=(0, 0, -5), at_trim=True)
+    np.testing.assert_array_equal(given.state, computed.state)
+    np.testing.assert_allclose(given.motor_speeds, t.omega, rtol=1e-12)
+    given.step(t.pwm, 200)    # hover; the plant rounds the PWM to whole us: a small sink
+    assert given.position[2] == pytest.approx(-5.0, abs=1e-4)
+    np.testing.assert_allclose(given.rates, 0.0, atol=1e-9)

@@ -79,7 +79,7 @@ def test_linearisation_predicts_the_nonlinear_plant(aliv3, lin):
     from tiltquad_px4.model.dynamics import Plant
 
     plant = Plant(aliv3, dt=1e-5)
-    plant.reset(position=(0, 0, -5), at_trim=True)
+    plant.reset(position=(0, 0, -5), trim=lin.trim)
     pwm = np.round(lin.trim.pwm)
     pwm[6] += 1.0
     plant.state[13:17] = 1.05 * (pwm[:4] - 1000)  # motors settled at their integer command

@@ -31,7 +31,7 @@ def test_thrust_model_predicts_the_plants_specific_force(aliv3):
     # independent truth: the plant's RK4 integration of eqs. 2.3.4, 2.3.5, 2.4.1, 2.5.15
     trim = hover_trim(aliv3)
     plant = Plant(aliv3, dt=0.001)
-    plant.reset(position=(0, 0, -5), at_trim=True)
+    plant.reset(position=(0, 0, -5), trim=trim)
     model = ThrustModel(aliv3, motor_speeds=trim.omega, servo_pwm=trim.pwm[4:])
     f0 = model.propagate(trim.pwm, DT)
     np.testing.assert_allclose(f0, [0.0, 0.0, -G], atol=1e-3)       # hover: thrust = m g

@@ -14,6 +14,7 @@ rests on it (level, at rest) whenever it would pass through it.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import config as numba_config
@@ -43,6 +44,9 @@ from tiltquad_px4.model.rotations import (
     yaw_of,
 )
 from tiltquad_px4.model.vehicle import Vehicle
+
+if TYPE_CHECKING:  # the trim is computed in linear, which builds on this module
+    from tiltquad_px4.model.linear import Trim
 
 TILT_NONE, TILT_THESIS, TILT_GIMBAL = 0, 1, 2
 _TILT_CODE = {"none": TILT_NONE, "thesis": TILT_THESIS, "gimbal": TILT_GIMBAL}
@@ -363,7 +367,7 @@ class Plant:
         velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
         rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
         at_trim: bool = False,
-        trim=None,
+        trim: Trim | None = None,
     ) -> None:
         """Set the state; with a hover ``trim`` (:class:`~tiltquad_px4.model.linear.Trim`)
         the motors spin at its speeds and the servos hold its PWM.

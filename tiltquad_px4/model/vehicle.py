@@ -476,16 +476,8 @@ def parse_vehicle(data: dict[str, Any], source: str) -> Vehicle:
     if b.range_min >= b.range_max:
         r.fail("sensors.barometer.range_max", "barometer range is empty")
     r.done()
-    return Vehicle(
-        name=name,
-        description=description,
-        mass=mass,
-        inertia_matrix=inertia,
-        gravity=gravity,
-        rotors=rotors,
-        servos=tuple(servos.values()),
-        sensors=sensors,
-    )
+    return Vehicle(name=name, description=description, mass=mass, inertia_matrix=inertia,
+                   gravity=gravity, rotors=rotors, servos=tuple(servos.values()), sensors=sensors)
 
 
 def _named_tables(r: _Reader, key: str, read: Any) -> dict[str, Any]:
