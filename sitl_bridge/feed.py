@@ -24,7 +24,7 @@ from sitl_bridge.link import (
     MAG_FIELDS,
     MavlinkLink,
 )
-from tiltquad_px4.model.dynamics import ned_to_body
+from tiltquad_px4.model.rotations import ned_to_body
 from tiltquad_px4.model.sensors import SensorSuite, altitude_from_pressure, ned_to_geodetic
 
 __all__ = ["GPS_UTC_START_US", "Schedule", "SensorFeed", "SensorSample"]

@@ -277,7 +277,7 @@ class PymavlinkClient:
 
     def set_attitude(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
         """Offboard attitude setpoint (rad) with a normalised thrust 0..1."""
-        from tiltquad_px4.model.dynamics import quaternion_from_euler
+        from tiltquad_px4.model.rotations import quaternion_from_euler
 
         q = [float(x) for x in quaternion_from_euler(roll, pitch, yaw)]
         self.conn.mav.set_attitude_target_send(int(self.state.sim_time_s * 1000),

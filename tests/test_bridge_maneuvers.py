@@ -15,7 +15,7 @@ import pytest
 from sitl_bridge.flight import HOLD_TILT_MAX, hold_tilt
 from sitl_bridge.maneuvers import MANEUVERS, get_maneuver
 from tiltquad_px4.errors import UserError
-from tiltquad_px4.model.dynamics import rotation_from_euler
+from tiltquad_px4.model.rotations import rotation_from_euler
 
 
 def horizontal_acceleration(roll: float, pitch: float, yaw: float, g: float = 9.81):

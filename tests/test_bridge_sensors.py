@@ -10,7 +10,8 @@ import pytest
 
 from sitl_bridge import BridgeConfig, Home
 from tests.px4_standin.harness import BridgeThread, FakePx4
-from tiltquad_px4.model.dynamics import Plant, rotation_from_euler
+from tiltquad_px4.model.dynamics import Plant
+from tiltquad_px4.model.rotations import rotation_from_euler
 
 
 def _collect(px4: FakePx4, until_us: int, reply_from_us: int | None = None, controls=None):

@@ -36,6 +36,7 @@ from tiltquad_px4.model.allocation import (
     relative_thrust,
     thrust_model_factor,
 )
+from tiltquad_px4.model.rotations import cross
 from tiltquad_px4.model.vehicle import Vehicle, builtin_vehicles, load_vehicle
 from tiltquad_px4.px4.mixer_file import parse_mixer_text
 
@@ -484,7 +485,7 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
             params.append(Param(f"CA_ROTOR{k}_A{ax}", float(val) + 0.0, REAL32))
         params.append(Param(f"CA_ROTOR{k}_CT", ct, REAL32))
         params.append(Param(f"CA_ROTOR{k}_KM", km, REAL32))
-        emitted[0:3, k] = ct * np.cross(pos[k], axis)
+        emitted[0:3, k] = ct * cross(pos[k], axis)
         emitted[3:6, k] = ct * axis
     servos = [i for i, kd in enumerate(a.kinds) if kd == "servo"]
     params.append(Param("CA_SV_CS_COUNT", len(servos), INT32))
