@@ -1,7 +1,7 @@
 """Bridge throughput: lockstep steps/s over TCP on 127.0.0.1 and the bridge's own cost per step.
 
-Run:  python benchmarks/bench_bridge.py [--sim-seconds 20]
-Targets (issue 5): bridge cost <= 100 us per lockstep step (MAVLink encoding/decoding, socket,
+Run:  python benchmarks/bench_bridge.py [--sim-seconds 10] [--repeat 3] [--results FILE]
+Targets: bridge cost <= 100 us per lockstep step (MAVLink encoding/decoding, socket,
 lockstep bookkeeping) and bridge + plant >= 2,500 steps/s (10x real time at 250 Hz), so that
 PX4, not the bridge, sets the pace.
 
@@ -41,6 +41,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+
+from _results import Target, add_results_option, write_results  # noqa: E402
 
 from sitl_bridge import BridgeConfig  # noqa: E402
 from sitl_bridge.config import Home  # noqa: E402
@@ -246,6 +248,92 @@ def same_thread(v, sim_s: float) -> dict:
             "replies": session.policy.replies}
 
 
+def plant_baseline(v, repeat: int) -> dict:
+    """Best plant and plant + sensor model costs per sensor period, and the message costs."""
+    runs = [plant_alone(v, 5000) for _ in range(repeat)]
+    plant_us = min(r[0] for r in runs)
+    both_us = min(r[1] for r in runs)
+    print(f"plant alone:             {plant_us:7.1f} us per 4 ms period "
+          f"({1e6 / plant_us:8.0f} steps/s)")
+    print(f"plant + sensor models:   {both_us:7.1f} us per period "
+          f"({1e6 / both_us:8.0f} steps/s)")
+    costs = message_costs(v)
+    for name, us in costs.items():
+        print(f"  {name:28s} {us:6.1f} us")
+    return {"plant_us_per_period": plant_us, "plant_sensors_us_per_period": both_us,
+            "message_costs_us": costs}
+
+
+def bridge_runs(v, args, tmp: Path, both_us: float) -> dict:
+    """The lockstep runs through the bridge: lean and full peer, recording off and on."""
+    out = {}
+    for lean, record in ((True, False), (True, True), (False, True)):
+        rs = [through_bridge(v, args.sim_seconds, lean, record, tmp)
+              for _ in range(args.repeat)]
+        r = min(rs, key=lambda x: x["bridge_cpu_us"])
+        r["steps_per_s"] = max(x["steps_per_s"] for x in rs)
+        own = r["bridge_cpu_us"] - both_us
+        key = f"{'lean' if lean else 'full'}_recording_{'on' if record else 'off'}"
+        name = f"{'lean' if lean else 'full'} peer, recording {'on ' if record else 'off'}"
+        print(f"{name}: {r['steps_per_s']:7.0f} lockstep steps/s; bridge process "
+              f"{r['bridge_cpu_us']:6.1f} us CPU/step -> bridge + plant capacity "
+              f"{1e6 / r['bridge_cpu_us']:6.0f} steps/s; bridge's own cost "
+              f"{own:6.1f} us/step, of it {r['kernel_us']:5.1f} us in the kernel (TCP) "
+              f"(stalls {r['stalls']})")
+        out[key] = {**r, "own_cost_us": own, "capacity_steps_per_s": 1e6 / r["bridge_cpu_us"]}
+        if lean and not record:
+            each = sorted(x["bridge_cpu_us"] - both_us for x in rs)
+            out[key]["own_cost_each_run_us"] = each
+            print(f"  own cost of each of the {len(rs)} runs: "
+                  f"{', '.join(f'{x:.1f}' for x in each)} us/step (the best is the code's "
+                  f"cost; the spread is the shared machine)")
+    return out
+
+
+def one_cpu_baseline(v, args, tmp: Path, both_us: float) -> dict | None:
+    """The lean run and the TCP floor with the bridge and the peer pinned to one CPU."""
+    if not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2:
+        return None
+    cpu = min(os.sched_getaffinity(0))
+    rs = [through_bridge(v, args.sim_seconds, True, False, tmp, cpu=cpu)
+          for _ in range(args.repeat)]
+    r = min(rs, key=lambda x: x["bridge_cpu_us"])
+    f1 = min((tcp_floor(cpu=cpu) for _ in range(args.repeat)), key=lambda x: x["cpu_us"])
+    steps = max(x["steps_per_s"] for x in rs)
+    own = r["bridge_cpu_us"] - both_us
+    print(f"lean peer, recording off, bridge and peer on CPU {cpu}: "
+          f"{steps:7.0f} lockstep steps/s; bridge process "
+          f"{r['bridge_cpu_us']:6.1f} us CPU/step; bridge's own cost "
+          f"{own:6.1f} us/step (TCP floor on one CPU {f1['cpu_us']:5.1f} us)")
+    return {"cpu": cpu, "steps_per_s": steps, "bridge_cpu_us": r["bridge_cpu_us"],
+            "own_cost_us": own, "tcp_floor_cpu_us": f1["cpu_us"]}
+
+
+def baselines(v, args, tmp: Path, both_us: float, lean_own: float) -> dict:
+    """TCP floor, one-CPU run and same-thread session loop (see the module docstring)."""
+    floor = min((tcp_floor() for _ in range(args.repeat)), key=lambda x: x["cpu_us"])
+    print(f"baseline, TCP floor of this machine (bare round trip, do-nothing peer): "
+          f"{floor['cpu_us']:6.1f} us CPU/step, of it {floor['kernel_us']:5.1f} us in the "
+          f"kernel ({floor['round_trips_per_s']:6.0f} round trips/s)")
+    print(f"  -> the lean bridge above the socket floor: {lean_own - floor['cpu_us']:6.1f} "
+          f"us/step (MAVLink, lockstep bookkeeping, controls -> PWM)")
+    out: dict = {"tcp_floor": floor, "lean_above_tcp_floor_us": lean_own - floor["cpu_us"],
+                 "one_cpu": one_cpu_baseline(v, args, tmp, both_us)}
+    rs = [same_thread(v, args.sim_seconds) for _ in range(args.repeat)]
+    r = min(rs, key=lambda x: x["cpu_us"] - x["peer_us"])
+    own = r["cpu_us"] - r["peer_us"] - both_us
+    print(f"baseline, the same session loop with PX4's reply written by the bridge's own "
+          f"thread (TCP, no other CPU to wake): {own:6.1f} "
+          f"us/step own cost ({r['cpu_us']:6.1f} us CPU/step, of it PX4's part "
+          f"{r['peer_us']:5.1f} us and plant + sensors {both_us:5.1f} us)")
+    out["same_thread"] = {**r, "own_cost_us": own}
+    return out
+
+
+TARGETS = [Target("lean_own_cost_us", "<=", 100.0),
+           Target("lean_capacity_steps_per_s", ">=", 2500.0)]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-seconds", type=float, default=10.0,
@@ -253,66 +341,24 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3,
                     help="runs per configuration; the best is reported (the machine is "
                          "shared: CPU time per step varies with load)")
+    add_results_option(ap, "bench_bridge")
     args = ap.parse_args()
     v = load_vehicle("aliv3")
     import fastcrc  # noqa: F401  pymavlink uses it for the CRC when installed
     from pymavlink.dialects.v20 import common
 
     print(f"pymavlink CRC: {'fastcrc' if common.mcrf4xx is not None else 'pure Python'}")
-    runs = [plant_alone(v, 5000) for _ in range(args.repeat)]
-    plant_us = min(r[0] for r in runs)
-    both_us = min(r[1] for r in runs)
-    print(f"plant alone:             {plant_us:7.1f} us per 4 ms period "
-          f"({1e6 / plant_us:8.0f} steps/s)")
-    print(f"plant + sensor models:   {both_us:7.1f} us per period "
-          f"({1e6 / both_us:8.0f} steps/s)")
-    for name, us in message_costs(v).items():
-        print(f"  {name:28s} {us:6.1f} us")
-    ok = True
+    fig = plant_baseline(v, args.repeat)
+    both_us = fig["plant_sensors_us_per_period"]
     with tempfile.TemporaryDirectory() as tmp:
-        for lean, record in ((True, False), (True, True), (False, True)):
-            rs = [through_bridge(v, args.sim_seconds, lean, record, Path(tmp))
-                  for _ in range(args.repeat)]
-            r = min(rs, key=lambda x: x["bridge_cpu_us"])
-            r["steps_per_s"] = max(x["steps_per_s"] for x in rs)
-            own = r["bridge_cpu_us"] - both_us
-            name = f"{'lean' if lean else 'full'} peer, recording {'on ' if record else 'off'}"
-            print(f"{name}: {r['steps_per_s']:7.0f} lockstep steps/s; bridge process "
-                  f"{r['bridge_cpu_us']:6.1f} us CPU/step -> bridge + plant capacity "
-                  f"{1e6 / r['bridge_cpu_us']:6.0f} steps/s; bridge's own cost "
-                  f"{own:6.1f} us/step, of it {r['kernel_us']:5.1f} us in the kernel (TCP) "
-                  f"(stalls {r['stalls']})")
-            if lean and not record:
-                lean_own = own
-                ok &= own <= 100.0 and 1e6 / r["bridge_cpu_us"] >= 2500.0
-                each = sorted(x["bridge_cpu_us"] - both_us for x in rs)
-                print(f"  own cost of each of the {len(rs)} runs: "
-                      f"{', '.join(f'{x:.1f}' for x in each)} us/step (the best is the code's "
-                      f"cost; the spread is the shared machine)")
-        floor = min((tcp_floor() for _ in range(args.repeat)), key=lambda x: x["cpu_us"])
-        print(f"baseline, TCP floor of this machine (bare round trip, do-nothing peer): "
-              f"{floor['cpu_us']:6.1f} us CPU/step, of it {floor['kernel_us']:5.1f} us in the "
-              f"kernel ({floor['round_trips_per_s']:6.0f} round trips/s)")
-        print(f"  -> the lean bridge above the socket floor: {lean_own - floor['cpu_us']:6.1f} "
-              f"us/step (MAVLink, lockstep bookkeeping, controls -> PWM)")
-        if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
-            cpu = min(os.sched_getaffinity(0))
-            rs = [through_bridge(v, args.sim_seconds, True, False, Path(tmp), cpu=cpu)
-                  for _ in range(args.repeat)]
-            r = min(rs, key=lambda x: x["bridge_cpu_us"])
-            f1 = min((tcp_floor(cpu=cpu) for _ in range(args.repeat)),
-                     key=lambda x: x["cpu_us"])
-            print(f"lean peer, recording off, bridge and peer on CPU {cpu}: "
-                  f"{max(x['steps_per_s'] for x in rs):7.0f} lockstep steps/s; bridge process "
-                  f"{r['bridge_cpu_us']:6.1f} us CPU/step; bridge's own cost "
-                  f"{r['bridge_cpu_us'] - both_us:6.1f} us/step (TCP floor on one CPU "
-                  f"{f1['cpu_us']:5.1f} us)")
-        rs = [same_thread(v, args.sim_seconds) for _ in range(args.repeat)]
-        r = min(rs, key=lambda x: x["cpu_us"] - x["peer_us"])
-        print(f"baseline, the same session loop with PX4's reply written by the bridge's own "
-              f"thread (TCP, no other CPU to wake): {r['cpu_us'] - r['peer_us'] - both_us:6.1f} "
-              f"us/step own cost ({r['cpu_us']:6.1f} us CPU/step, of it PX4's part "
-              f"{r['peer_us']:5.1f} us and plant + sensors {both_us:5.1f} us)")
+        fig["runs"] = bridge_runs(v, args, Path(tmp), both_us)
+        lean = fig["runs"]["lean_recording_off"]
+        fig["lean_own_cost_us"] = lean["own_cost_us"]
+        fig["lean_capacity_steps_per_s"] = lean["capacity_steps_per_s"]
+        fig["lean_steps_per_s"] = lean["steps_per_s"]
+        fig["baselines"] = baselines(v, args, Path(tmp), both_us, lean["own_cost_us"])
+    ok = write_results(args.results, "bench_bridge", fig, TARGETS,
+                       {"sim_seconds": args.sim_seconds, "repeat": args.repeat})
     print(f"targets (lean, no recording, default scheduling): own cost <= 100 us, "
           f"bridge + plant >= 2500 steps/s: {'met' if ok else 'NOT met'}")
     return 0 if ok else 1

@@ -1,7 +1,7 @@
 """Closed-loop speed: plant 1 kHz + sensors + estimators + controllers, per scenario.
 
-Run:  python benchmarks/bench_closed_loop.py [--quick]
-Target (issue: simulator): the full closed loop for one vehicle >= 20x faster than real time,
+Run:  python benchmarks/bench_closed_loop.py [--quick] [--results FILE]
+Target: the full closed loop for one vehicle >= 20x faster than real time,
 printed for every built-in scenario; and in the same run the ratio against the same loop with
 the plant integrated step by step by scipy's solve_ivp (RK45 on the model's own compiled
 right-hand side, one call per 1 ms plant step, actuator hold rules applied between calls).
@@ -12,12 +12,14 @@ Columns: real-time factor of the loop alone (messages dropped), and with the MCA
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from _results import Target, add_results_option, write_results
 from scipy.integrate import solve_ivp
 
 from tiltquad_px4.model.actuators import motor_speed_command, servo_angle_target, servo_hold
@@ -78,23 +80,24 @@ def run(vehicle, lin, scenario, record: bool, plant_cls=Plant, duration: float |
     return res
 
 
-def main() -> int:
-    quick = "--quick" in sys.argv
-    v = load_vehicle("aliv3")
-    lin = linearize(v)
-    run(v, lin, load_scenario("altitude-step"), False, duration=0.5)   # warm-up (numba cache)
+def scenario_rates(v, lin, names) -> dict[str, dict[str, float]]:
+    """Real-time factor of every scenario, loop alone and with the MCAP recording."""
     print(f"{'scenario':32s} {'sim s':>6s} {'loop x RT':>10s} {'+MCAP x RT':>11s}")
-    worst = np.inf
-    names = BUILTIN[:3] if quick else BUILTIN
+    out = {}
     for name in names:
         sc = load_scenario(name)
         r0 = run(v, lin, sc, False)
         r1 = run(v, lin, sc, True)
-        worst = min(worst, r0.real_time_factor)
+        out[name] = {"sim_s": sc.duration, "loop_x_real_time": r0.real_time_factor,
+                     "with_mcap_x_real_time": r1.real_time_factor}
         print(f"{name:32s} {sc.duration:6.0f} {r0.real_time_factor:10.1f} "
               f"{r1.real_time_factor:11.1f}")
+    return out
+
+
+def ivp_comparison(v, lin, dur: float) -> dict[str, float]:
+    """The solve_ivp loop against ours on the first ``dur`` s of attitude-steps."""
     sc = load_scenario("attitude-steps")
-    dur = 1.0 if quick else 3.0
     t0 = time.perf_counter()
     ivp = run(v, lin, sc, False, plant_cls=IvpPlant, duration=dur)
     ivp_wall = time.perf_counter() - t0
@@ -103,8 +106,32 @@ def main() -> int:
           f"{ivp.real_time_factor:.2f}x real time ({ivp_wall:.1f} s wall)")
     print(f"our loop, same {dur:g} s:                       {ours.real_time_factor:.1f}x real "
           "time")
-    print(f"speed-up over solve_ivp stepping: {ours.real_time_factor / ivp.real_time_factor:.0f}x")
-    ok = worst >= TARGET
+    speedup = ours.real_time_factor / ivp.real_time_factor
+    print(f"speed-up over solve_ivp stepping: {speedup:.0f}x")
+    return {"solve_ivp_loop_x_real_time": ivp.real_time_factor,
+            "our_loop_same_window_x_real_time": ours.real_time_factor,
+            "speedup_vs_solve_ivp_loop": speedup, "solve_ivp_window_s": dur}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true",
+                    help="first three scenarios only and a 1 s solve_ivp window")
+    add_results_option(ap, "bench_closed_loop")
+    args = ap.parse_args()
+    v = load_vehicle("aliv3")
+    lin = linearize(v)
+    run(v, lin, load_scenario("altitude-step"), False, duration=0.5)   # warm-up (numba cache)
+    per = scenario_rates(v, lin, BUILTIN[:3] if args.quick else BUILTIN)
+    fig: dict = ivp_comparison(v, lin, 1.0 if args.quick else 3.0)
+    worst = min(r["loop_x_real_time"] for r in per.values())
+    fig = {"slowest_loop_x_real_time": worst,
+           "slowest_with_mcap_x_real_time": min(r["with_mcap_x_real_time"]
+                                                for r in per.values()),
+           **fig, "scenarios": per}
+    ok = write_results(args.results, "bench_closed_loop", fig,
+                       [Target("slowest_loop_x_real_time", ">=", TARGET)],
+                       {"quick": args.quick})
     print(f"\nslowest scenario loop: {worst:.1f}x real time (target >= {TARGET:g}x): "
           f"{'OK' if ok else 'BELOW TARGET'}")
     return 0 if ok else 1

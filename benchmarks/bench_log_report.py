@@ -1,12 +1,12 @@
 """Benchmark: ``log report`` on the largest shared ULog against pyulog's parse of it.
 
-Target (issue 6): report time, plots included, <= 3x the time of ``pyulog.ULog(path)`` on the
+Target: report time, plots included, <= 3x the time of ``pyulog.ULog(path)`` on the
 same file, measured in the same run. Both are timed in this process after one warm-up of
 each (imports and font loading excluded from both), median of several alternating runs.
 Also printed: peak memory of a report (tracemalloc and the process's max RSS), the cold
 command-line times, and a batch over the shared folder with one and with two workers.
 
-Run: ``PYTHONPATH=. python benchmarks/bench_log_report.py [--repeat N]``
+Run: ``PYTHONPATH=. python benchmarks/bench_log_report.py [--repeat N] [--results FILE]``
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ import time
 import tracemalloc
 from pathlib import Path
 
+from _results import Target, add_results_option, write_results
+
 REPO = Path(__file__).resolve().parents[1]
 TARGET_RATIO = 3.0
 
@@ -33,78 +35,105 @@ def shared_logs() -> Path:
     sys.exit("shared/data/logs not found beside the repository")
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
-    ap.add_argument("--no-cli", action="store_true", help="skip the command-line timings")
-    args = ap.parse_args()
-
+def parse_vs_report(big: Path, small: Path, out: Path, repeat: int) -> dict:
+    """Median times of ``pyulog.ULog(path)`` and of a report, alternating, after warm-ups."""
     from pyulog import ULog
 
     from tiltquad_px4.logs.report import report_one
 
+    report_one(small, out / "warm")          # imports, fonts
+    ULog(str(big))
+    parse, report = [], []
+    for i in range(repeat):
+        t0 = time.perf_counter()
+        ULog(str(big))
+        parse.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        report_one(big, out / f"r{i}")
+        report.append(time.perf_counter() - t0)
+    tp, tr = statistics.median(parse), statistics.median(report)
+    ratio = tr / tp
+    print(f"pyulog.ULog(path) parse:      median {tp * 1e3:7.1f} ms "
+          f"(min {min(parse) * 1e3:.1f}, n={len(parse)})")
+    print(f"log report (plots included):  median {tr * 1e3:7.1f} ms "
+          f"(min {min(report) * 1e3:.1f}, n={len(report)})")
+    print(f"ratio report / parse: {ratio:.2f} (target <= {TARGET_RATIO:.1f}) -> "
+          f"{'PASS' if ratio <= TARGET_RATIO else 'FAIL'}")
+    size = (out / "r0" / "report.html").stat().st_size
+    print(f"report.html: {size / 1e3:.0f} kB")
+    return {"parse_median_ms": tp * 1e3, "report_median_ms": tr * 1e3,
+            "report_to_parse_ratio": ratio, "report_html_kb": size / 1e3}
+
+
+def memory(big: Path, out: Path) -> dict:
+    """Peak traced memory of a report and of pyulog's parse; the process's max RSS."""
+    from pyulog import ULog
+
+    from tiltquad_px4.logs.report import report_one
+
+    tracemalloc.start()
+    report_one(big, out / "mem")
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    tracemalloc.start()
+    ULog(str(big))
+    _, peak_parse = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak traced memory: report {peak / 1e6:.1f} MB, pyulog parse "
+          f"{peak_parse / 1e6:.1f} MB; process max RSS {rss:.0f} MB")
+    return {"report_peak_traced_mb": peak / 1e6, "parse_peak_traced_mb": peak_parse / 1e6,
+            "process_max_rss_mb": rss}
+
+
+def _timed(cmd: list[str], env: dict, quiet: bool = True) -> float:
+    out = subprocess.DEVNULL if quiet else None
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, env=env, stdout=out, stderr=out)
+    return time.perf_counter() - t0
+
+
+def command_line(big: Path, logs: Path, out: Path) -> dict:
+    """Cold command-line times (interpreter start and imports included) and a batch."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cold_parse = _timed([sys.executable, "-c", f"from pyulog import ULog; ULog({str(big)!r})"],
+                        env, quiet=False)
+    cold_report = _timed([sys.executable, "-m", "tiltquad_px4", "log", "report", str(big),
+                          "--out", str(out / "cli")], env)
+    print(f"cold command line (interpreter start and imports included): "
+          f"pyulog {cold_parse:.2f} s, log report {cold_report:.2f} s")
+    fig = {"cold_parse_s": cold_parse, "cold_report_s": cold_report}
+    n_logs = sum(1 for p in logs.iterdir() if p.suffix in (".ulg", ".tlog", ".mcap"))
+    fig["batch_logs"] = n_logs
+    for jobs in (1, 2):
+        wall = _timed([sys.executable, "-m", "tiltquad_px4", "log", "report", str(logs),
+                       "--out", str(out / f"batch{jobs}"), "--jobs", str(jobs)], env)
+        print(f"batch of {n_logs} shared logs, --jobs {jobs}: {wall:.2f} s")
+        fig[f"batch_jobs{jobs}_s"] = wall
+    return fig
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--no-cli", action="store_true", help="skip the command-line timings")
+    add_results_option(ap, "bench_log_report")
+    args = ap.parse_args()
     logs = shared_logs()
     ulogs = sorted(logs.glob("*.ulg"), key=lambda p: p.stat().st_size)
     big, small = ulogs[-1], ulogs[0]
     print(f"largest shared ULog: {big.name} ({big.stat().st_size / 1e6:.2f} MB)")
+    fig: dict = {"ulog": big.name, "ulog_mb": big.stat().st_size / 1e6}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        report_one(small, out / "warm")          # imports, fonts
-        ULog(str(big))
-        parse, report = [], []
-        for i in range(args.repeat):
-            t0 = time.perf_counter()
-            ULog(str(big))
-            parse.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            report_one(big, out / f"r{i}")
-            report.append(time.perf_counter() - t0)
-        tp, tr = statistics.median(parse), statistics.median(report)
-        ratio = tr / tp
-        print(f"pyulog.ULog(path) parse:      median {tp * 1e3:7.1f} ms "
-              f"(min {min(parse) * 1e3:.1f}, n={len(parse)})")
-        print(f"log report (plots included):  median {tr * 1e3:7.1f} ms "
-              f"(min {min(report) * 1e3:.1f}, n={len(report)})")
-        print(f"ratio report / parse: {ratio:.2f} (target <= {TARGET_RATIO:.1f}) -> "
-              f"{'PASS' if ratio <= TARGET_RATIO else 'FAIL'}")
-        size = (out / "r0" / "report.html").stat().st_size
-        print(f"report.html: {size / 1e3:.0f} kB")
-
-        tracemalloc.start()
-        report_one(big, out / "mem")
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        tracemalloc.start()
-        ULog(str(big))
-        _, peak_parse = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print(f"peak traced memory: report {peak / 1e6:.1f} MB, pyulog parse "
-              f"{peak_parse / 1e6:.1f} MB; process max RSS {rss:.0f} MB")
-
+        fig.update(parse_vs_report(big, small, out, args.repeat))
+        fig.update(memory(big, out))
         if not args.no_cli:
-            env = dict(os.environ, PYTHONPATH=str(REPO))
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-c", f"from pyulog import ULog; ULog({str(big)!r})"],
-                           check=True, env=env)
-            cold_parse = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "tiltquad_px4", "log", "report", str(big),
-                            "--out", str(out / "cli")], check=True, env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            cold_report = time.perf_counter() - t0
-            print(f"cold command line (interpreter start and imports included): "
-                  f"pyulog {cold_parse:.2f} s, log report {cold_report:.2f} s")
-            for jobs in (1, 2):
-                t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "tiltquad_px4", "log", "report", str(logs),
-                                "--out", str(out / f"batch{jobs}"), "--jobs", str(jobs)],
-                               check=True, env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
-                n_logs = sum(1 for p in logs.iterdir() if p.suffix in (".ulg", ".tlog", ".mcap"))
-                print(f"batch of {n_logs} shared logs, --jobs {jobs}: "
-                      f"{time.perf_counter() - t0:.2f} s")
-    return 0 if ratio <= TARGET_RATIO else 1
+            fig.update(command_line(big, logs, out))
+    ok = write_results(args.results, "bench_log_report", fig,
+                       [Target("report_to_parse_ratio", "<=", TARGET_RATIO)],
+                       {"repeat": args.repeat, "cli": not args.no_cli})
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Plant step speed: one vehicle, a batch of 1000, and scipy solve_ivp stepping (same RHS).
 
-Run:  python benchmarks/bench_plant.py
-Targets (issue: model): one vehicle >= 20,000 steps/s at a 1 ms step and >= 100x faster than
+Run:  python benchmarks/bench_plant.py [--results FILE]
+Targets: one vehicle >= 20,000 steps/s at a 1 ms step and >= 100x faster than
 solve_ivp stepping; batch >= 1,000,000 vehicle-steps/s.
 
 solve_ivp is measured twice, on the same equations: with a NumPy right-hand side written the
@@ -11,9 +11,11 @@ with our compiled right-hand side, which leaves only solve_ivp's own per-call ov
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
+from _results import Target, add_results_option, write_results
 from scipy.integrate import solve_ivp
 
 from tiltquad_px4.model.actuators import motor_speed_command, servo_angle_target
@@ -22,6 +24,7 @@ from tiltquad_px4.model.linear import hover_trim
 from tiltquad_px4.model.vehicle import load_vehicle
 
 DT = 0.001
+NB = 1000  #: vehicles in the batch
 
 
 def rate(fn, n: int) -> float:
@@ -31,22 +34,18 @@ def rate(fn, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def main() -> int:
-    v = load_vehicle("aliv3")
-    trim = hover_trim(v)
-    pwm = np.round(trim.pwm)
-    pwm[6] += 30  # a little yaw so the state is not trivial
-
-    plant = Plant(v, DT)
-    plant.reset(position=(0, 0, -5), at_trim=True)
+def single_rate(plant: Plant, pwm: np.ndarray) -> float:
+    """Steps/s of one vehicle through ``Plant.step``."""
 
     def single(n: int) -> None:
         for _ in range(n):
             plant.step(pwm)
 
-    single_rate = rate(single, 100_000)
+    return rate(single, 100_000)
 
-    nb = 1000
+
+def batch_rate(v, plant: Plant, pwm: np.ndarray, nb: int) -> float:
+    """Vehicle-steps/s of ``nb`` vehicles through ``BatchPlant.step``."""
     batch = BatchPlant(v, nb, DT)
     batch.state[:] = plant.state
     pwmb = np.tile(pwm, (nb, 1))
@@ -55,8 +54,11 @@ def main() -> int:
         for _ in range(n):
             batch.step(pwmb)
 
-    batch_rate = rate(batched, 300) * nb
+    return rate(batched, 300) * nb
 
+
+def compiled_rhs(plant: Plant, pwm: np.ndarray):
+    """The model's compiled right-hand side at fixed commands, as a solve_ivp function."""
     a = plant.arrays
     w_cmd = np.array([motor_speed_command(p, a.motors[i]) for i, p in enumerate(pwm[:4])])
     a_tgt = np.array([servo_angle_target(p, a.servos[j]) for j, p in enumerate(pwm[4:])])
@@ -66,6 +68,12 @@ def main() -> int:
         _rhs(x, w_cmd, a_tgt, a.body, a.rotors, a.motors, a.servos, dx)
         return dx.copy()
 
+    return f, w_cmd, a_tgt
+
+
+def numpy_rhs(v, plant: Plant, w_cmd: np.ndarray, a_tgt: np.ndarray):
+    """The same equations in NumPy, the way peer Python simulators write them."""
+    a = plant.arrays
     nm, ns = a.n_motors, a.n_servos
     inertia = v.inertia
     inv_inertia = np.linalg.inv(inertia)
@@ -109,36 +117,81 @@ def main() -> int:
                                             -rate_s, rate_s)
         return d
 
+    return f_numpy
+
+
+def ivp_rate(plant: Plant, fun, n: int) -> float:
+    """Steps/s of scipy ``solve_ivp`` (RK45) called once per 1 ms step on ``fun``."""
+
+    def run(k: int) -> None:
+        x = plant.state.copy()
+        t = 0.0
+        for _ in range(k):
+            x = solve_ivp(fun, (t, t + DT), x, method="RK45").y[:, -1]
+            t += DT
+
+    return rate(run, n)
+
+
+def measure() -> dict[str, float]:
+    """All figures of this benchmark."""
+    v = load_vehicle("aliv3")
+    pwm = np.round(hover_trim(v).pwm)
+    pwm[6] += 30  # a little yaw so the state is not trivial
+    plant = Plant(v, DT)
+    plant.reset(position=(0, 0, -5), at_trim=True)
+    one = single_rate(plant, pwm)
+    batch = batch_rate(v, plant, pwm, NB)
+    f, w_cmd, a_tgt = compiled_rhs(plant, pwm)
+    f_numpy = numpy_rhs(v, plant, w_cmd, a_tgt)
+    nm, ns = plant.arrays.n_motors, plant.arrays.n_servos
     probe = plant.state.copy()
     probe[13 + nm : 13 + nm + ns] = [0.1, -0.2, 0.15, -0.05]
     probe[10:13] = [0.3, -0.2, 0.5]
     assert np.allclose(f_numpy(0, probe), f(0, probe), rtol=1e-12, atol=1e-12)
+    ivp_numpy = ivp_rate(plant, f_numpy, 300)
+    ivp_ours = ivp_rate(plant, f, 1000)
+    return {"single_steps_per_s": one, "batch_vehicle_steps_per_s": batch,
+            "solve_ivp_numpy_rhs_steps_per_s": ivp_numpy,
+            "solve_ivp_compiled_rhs_steps_per_s": ivp_ours,
+            "speedup_vs_solve_ivp_numpy_rhs": one / ivp_numpy,
+            "speedup_vs_solve_ivp_compiled_rhs": one / ivp_ours}
 
-    def ivp_with(fun):
-        def run(n: int) -> None:
-            x = plant.state.copy()
-            t = 0.0
-            for _ in range(n):
-                x = solve_ivp(fun, (t, t + DT), x, method="RK45").y[:, -1]
-                t += DT
-        return run
 
-    ivp_numpy_rate = rate(ivp_with(f_numpy), 300)
-    ivp_rate = rate(ivp_with(f), 1000)
-
+def report(fig: dict[str, float]) -> None:
+    one, ivp_numpy = fig["single_steps_per_s"], fig["solve_ivp_numpy_rhs_steps_per_s"]
     print("plant step (actuators + dynamics + RK4), ALIV3, dt = 1 ms")
-    print(f"  one vehicle (Plant.step):      {single_rate:12,.0f} steps/s "
-          f"({single_rate * DT:,.0f}x real time)   target >= 20,000")
-    print(f"  batch of {nb} (BatchPlant.step): {batch_rate:12,.0f} vehicle-steps/s"
-          f"                target >= 1,000,000")
-    print(f"  solve_ivp per step, NumPy RHS: {ivp_numpy_rate:12,.0f} steps/s (RK45, as peers do)")
-    print(f"  solve_ivp per step, our RHS:   {ivp_rate:12,.0f} steps/s (RK45, compiled RHS)")
-    ratio = single_rate / ivp_numpy_rate
-    print(f"  one vehicle vs solve_ivp:      {ratio:12,.0f}x faster (NumPy RHS)"
-          f"           target >= 100x")
-    print(f"  one vehicle vs solve_ivp:      {single_rate / ivp_rate:12,.0f}x faster (compiled RHS:"
-          " solve_ivp overhead alone)")
-    ok = single_rate >= 20_000 and batch_rate >= 1_000_000 and ratio >= 100
+    print(f"  one vehicle (Plant.step):      {one:12,.0f} steps/s "
+          f"({one * DT:,.0f}x real time)   target >= 20,000")
+    print(f"  batch of {NB} (BatchPlant.step): {fig['batch_vehicle_steps_per_s']:12,.0f} "
+          "vehicle-steps/s                target >= 1,000,000")
+    print(f"  solve_ivp per step, NumPy RHS: {ivp_numpy:12,.0f} steps/s (RK45, as peers do)")
+    print(f"  solve_ivp per step, our RHS:   {fig['solve_ivp_compiled_rhs_steps_per_s']:12,.0f}"
+          " steps/s (RK45, compiled RHS)")
+    print(f"  one vehicle vs solve_ivp:      {fig['speedup_vs_solve_ivp_numpy_rhs']:12,.0f}x "
+          "faster (NumPy RHS)           target >= 100x")
+    print(f"  one vehicle vs solve_ivp:      {fig['speedup_vs_solve_ivp_compiled_rhs']:12,.0f}x "
+          "faster (compiled RHS: solve_ivp overhead alone)")
+
+
+TARGETS = [Target("single_steps_per_s", ">=", 20_000),
+           Target("batch_vehicle_steps_per_s", ">=", 1_000_000),
+           Target("speedup_vs_solve_ivp_numpy_rhs", ">=", 100)]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_results_option(ap, "bench_plant")
+    args = ap.parse_args()
+    fig = measure()
+    report(fig)
+    try:
+        import numba
+        threads = numba.get_num_threads()
+    except ImportError:  # pragma: no cover - numba is a dependency
+        threads = None
+    ok = write_results(args.results, "bench_plant", fig, TARGETS,
+                       {"dt_s": DT, "batch_size": NB, "numba_threads": threads})
     print("PASS" if ok else "BELOW TARGET")
     return 0 if ok else 1
 
