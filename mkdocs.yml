@@ -1,12 +1,12 @@
 site_name: tiltquad-px4
 site_description: Model, PX4 mixer/airframe generator, HIL/SITL bridge and flight-log tools for tilt-rotor multicopters on PX4
-repo_url: ""
 docs_dir: docs
 strict: true
 exclude_docs: |
   hooks/
 hooks:
   - docs/hooks/unit_brackets.py
+  - docs/hooks/results_tables.py
 
 theme:
   name: material

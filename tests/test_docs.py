@@ -18,6 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 ARCHITECTURE = REPO / "docs" / "architecture.md"
 README = REPO / "README.md"
 PACKAGES = ("tiltquad_px4", "sitl_bridge")
+BENCHMARKS = sorted((REPO / "benchmarks").glob("bench_*.py"))
 
 #: the first two fenced blocks of the README: install and run the demo; install and test
 DEMO_COMMAND = ("python3 -m venv .venv && . .venv/bin/activate && pip install -e . && "
@@ -109,9 +110,10 @@ def test_mkdocs_build_strict(tmp_path):
     assert "tiltquad_px4.sim.metrics" in html
     api = (tmp_path / "site" / "api" / "model" / "index.html").read_text(encoding="utf-8")
     assert "load_vehicle" in api, "the API page holds no docstring of tiltquad_px4.model"
-
-
-BENCHMARKS = sorted((REPO / "benchmarks").glob("bench_*.py"))
+    perf = (tmp_path / "site" / "performance" / "index.html").read_text(encoding="utf-8")
+    assert "<!-- results:" not in perf
+    for script in BENCHMARKS:
+        assert f"benchmarks/results/{script.stem}.json" in perf
 
 
 def test_there_are_benchmarks():
@@ -125,3 +127,23 @@ def test_benchmark_answers_help(script):
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.startswith("usage:") and "--results" in r.stdout
+
+
+@pytest.mark.parametrize("script", BENCHMARKS, ids=lambda p: p.stem)
+def test_benchmark_results_file_is_committed_and_quoted(script):
+    """Each benchmark's results file holds its figures, targets and machine, and the
+    Performance page quotes it (the build fills the table from the file)."""
+    import json
+
+    path = REPO / "benchmarks" / "results" / f"{script.stem}.json"
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    assert doc["benchmark"] == script.stem
+    assert {"node", "processor", "cpu_count", "python", "numpy"} <= set(doc["machine"])
+    assert doc["figures"] and doc["targets"]
+    for t in doc["targets"]:
+        assert t["figure"] in doc["figures"], f"{path.name}: target on a missing figure"
+        assert t["passed"] == (t["value"] >= t["limit"] if t["op"] == ">="
+                               else t["value"] <= t["limit"])
+    assert doc["passed"] == all(t["passed"] for t in doc["targets"])
+    page = (REPO / "docs" / "performance.md").read_text(encoding="utf-8")
+    assert f"<!-- results: {script.stem} -->" in page
