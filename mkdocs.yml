@@ -7,6 +7,7 @@ exclude_docs: |
 hooks:
   - docs/hooks/unit_brackets.py
   - docs/hooks/results_tables.py
+  - docs/hooks/sphinx_roles.py
 
 theme:
   name: material
