@@ -185,13 +185,15 @@ def main() -> int:
     args = ap.parse_args()
     fig = measure()
     report(fig)
+    import numba
+
     try:
-        import numba
-        threads = numba.get_num_threads()
-    except ImportError:  # pragma: no cover - numba is a dependency
-        threads = None
+        layer = numba.threading_layer()      # known once a parallel kernel has run
+    except ValueError:
+        layer = None
     ok = write_results(args.results, "bench_plant", fig, TARGETS,
-                       {"dt_s": DT, "batch_size": NB, "numba_threads": threads})
+                       {"dt_s": DT, "batch_size": NB, "numba_threads": numba.get_num_threads(),
+                        "numba_threading_layer": layer})
     print("PASS" if ok else "BELOW TARGET")
     return 0 if ok else 1
 
