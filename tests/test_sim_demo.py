@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 
 import numpy as np
 import pytest
@@ -181,3 +182,14 @@ def test_mixer_in_the_loop_holds_position(aliv3, tmp_path):
     (step,) = m["steps"]
     assert step["settling_time_s"] is not None and step["settling_time_s"] < 5.0
     assert run_limit_cycles(tmp_path / "run" / "run.mcap", DEAD_BAND_US, window_s=3.0) == []
+
+
+def test_table_markdown_keeps_seven_columns_when_a_cell_has_a_bar():
+    """GitHub-flavoured Markdown splits table cells at every unescaped ``|``."""
+    row = {"quantity": "altitude estimation |mean| (bias) error", "thesis_target": "-",
+           "thesis_result": "0.003 m", "ours_thesis_faithful": 0.0105, "ours": 0.0186,
+           "unit": "m", "pass": False, "reason": "barometer noise"}
+    line = table_markdown([row]).splitlines()[-1]
+    cells = re.split(r"(?<!\\)\|", line)[1:-1]
+    assert len(cells) == 7
+    assert cells[0].strip() == r"altitude estimation \|mean\| (bias) error"

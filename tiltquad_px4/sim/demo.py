@@ -393,15 +393,16 @@ def _cell(v: Any) -> str:
 
 
 def table_markdown(rows: list[dict]) -> str:
-    """The comparison table as Markdown."""
+    """The comparison table as Markdown (a ``|`` inside a cell is escaped, as GFM tables need)."""
     out = ["| quantity | thesis target | thesis result | ours, thesis-faithful estimators | "
            "ours | pass | why |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         f = "" if r["ours_thesis_faithful"] is None else f"{_cell(r['ours_thesis_faithful'])} "\
             f"{r['unit']}"
         ours = _cell(r["ours"]) + ("" if r["ours"] is None else f" {r['unit']}")
-        out.append(f"| {r['quantity']} | {r['thesis_target']} | {r['thesis_result']} | {f} | "
-                   f"{ours} | {'yes' if r['pass'] else 'NO'} | {r.get('reason', '')} |")
+        cells = [r["quantity"], r["thesis_target"], r["thesis_result"], f, ours,
+                 "yes" if r["pass"] else "NO", r.get("reason", "")]
+        out.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
     return "\n".join(out)
 
 
