@@ -136,10 +136,11 @@ def ivp_rate(plant: Plant, fun, n: int) -> float:
 def measure() -> dict[str, float]:
     """All figures of this benchmark."""
     v = load_vehicle("aliv3")
-    pwm = np.round(hover_trim(v).pwm)
+    trim = hover_trim(v)
+    pwm = np.round(trim.pwm)
     pwm[6] += 30  # a little yaw so the state is not trivial
     plant = Plant(v, DT)
-    plant.reset(position=(0, 0, -5), at_trim=True)
+    plant.reset(position=(0, 0, -5), trim=trim)
     one = single_rate(plant, pwm)
     batch = batch_rate(v, plant, pwm, NB)
     f, w_cmd, a_tgt = compiled_rhs(plant, pwm)

@@ -214,12 +214,10 @@ def test_ned_to_body_is_the_transposed_rotation_matrix():
                                    atol=1e-13)
 
 
-def test_reset_at_a_given_or_computed_trim_holds_the_hover(aliv3):
+def test_reset_at_the_hover_trim_holds_the_hover(aliv3):
     t = hover_trim(aliv3)
-    given, computed = Plant(aliv3), Plant(aliv3)
+    given = Plant(aliv3)
     given.reset(position=(0, 0, -5), trim=t)
-    computed.reset(position=(0, 0, -5), at_trim=True)
-    np.testing.assert_array_equal(given.state, computed.state)
     np.testing.assert_allclose(given.motor_speeds, t.omega, rtol=1e-12)
     given.step(t.pwm, 200)    # hover; the plant rounds the PWM to whole us: a small sink
     assert given.position[2] == pytest.approx(-5.0, abs=1e-4)

@@ -366,21 +366,13 @@ class Plant:
         euler: tuple[float, float, float] = (0.0, 0.0, 0.0),
         velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
         rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        at_trim: bool = False,
         trim: Trim | None = None,
     ) -> None:
         """Set the state; with a hover ``trim`` (:class:`~tiltquad_px4.model.linear.Trim`)
         the motors spin at its speeds and the servos hold its PWM.
-
-        ``at_trim`` computes that trim here (``hover_trim``); callers that have the trim
-        already pass it instead.
         """
         speeds = None
         servo_pwm = None
-        if at_trim and trim is None:
-            from tiltquad_px4.model.linear import hover_trim  # local: linear builds on dynamics
-
-            trim = hover_trim(self.vehicle)
         if trim is not None:
             speeds = trim.omega
             servo_pwm = trim.pwm[self.vehicle.n_motors :]
