@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option, number
 from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
 from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.vehicle import load_vehicle
@@ -29,9 +29,9 @@ def register(sub: Any) -> None:
     p.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="tuned",
                    help="weight set (default tuned; thesis-separate = eqs. 4.3.2-4.3.4, "
                         "thesis-estimators = eq. 4.5.1, thesis-bryson = eq. 4.3.1)")
-    p.add_argument("--rate", type=float, default=40.0, metavar="HZ",
-                   help="control rate for the delay in the margins (default 40 Hz: 1.5 "
-                        "periods of zero-order hold and gyro averaging)")
+    p.add_argument("--rate", type=number(1.0, 10000.0), default=40.0, metavar="HZ",
+                   help="control rate for the delay in the margins, 1..10000 Hz (default "
+                        "40 Hz: 1.5 periods of zero-order hold and gyro averaging)")
     p.add_argument("--ideal", action="store_true",
                    help="margins of the ideal loop (no actuator lag, no delay)")
     p.add_argument("--json", action="store_true", help="machine-readable output")

@@ -8,11 +8,13 @@ import math
 import sys
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option, output_folder, path_word
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.px4.generate import LAYOUTS, PX4_TARGETS, generate
 from tiltquad_px4.px4.mixer_compare import compare, format_comparison
 from tiltquad_px4.px4.mixer_file import (
+    N_CONTROL_GROUPS,
+    N_CONTROL_INDICES,
     MixerFileError,
     SimpleMixer,
     control_name,
@@ -30,13 +32,13 @@ def register(sub: Any) -> None:
 
     p = msub.add_parser("check", help="check mixer files as PX4 parses them (exit 0 if valid, "
                         "else FILE:LINE: message and exit 2)")
-    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("files", nargs="+", metavar="FILE", type=path_word("a mixer file"))
     p.add_argument("--quiet", action="store_true", help="print nothing for valid files")
     p.set_defaults(func=cmd_check)
 
     p = msub.add_parser("eval", help="evaluate a mixer file for given controls: outputs in "
                         "-1..1 and PWM in us")
-    p.add_argument("file", metavar="FILE")
+    p.add_argument("file", metavar="FILE", type=path_word("a mixer file"))
     for name, text in (("roll", "roll torque command, -1..1"),
                        ("pitch", "pitch torque command, -1..1"),
                        ("yaw", "yaw torque command, -1..1"),
@@ -58,14 +60,14 @@ def register(sub: Any) -> None:
     p.set_defaults(func=cmd_eval)
 
     p = msub.add_parser("show", help="table of coefficients per output and control")
-    p.add_argument("file", metavar="FILE")
+    p.add_argument("file", metavar="FILE", type=path_word("a mixer file"))
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_show)
 
     p = msub.add_parser("compare", help="two mixer files side by side, with each difference "
                         "explained")
-    p.add_argument("a", metavar="A")
-    p.add_argument("b", metavar="B")
+    p.add_argument("a", metavar="A", type=path_word("a mixer file"))
+    p.add_argument("b", metavar="B", type=path_word("a mixer file"))
     p.add_argument("--all", action="store_true", help="list equal coefficients too")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_compare)
@@ -73,7 +75,7 @@ def register(sub: Any) -> None:
     p = msub.add_parser("generate", help="PX4 mixers, airframes and a .params file from a "
                         "vehicle's hover allocation")
     add_vehicle_option(p)
-    p.add_argument("--out", required=True, metavar="DIR",
+    p.add_argument("--out", type=output_folder, required=True, metavar="DIR",
                    help="output folder; files go to DIR/mixers/ and DIR/airframes/")
     p.add_argument("--px4", choices=PX4_TARGETS, default="both",
                    help="legacy (<= v1.13 mixers + airframes), modern (>= v1.14 control "
@@ -119,11 +121,18 @@ def hil_value(pwm: int, motor: bool) -> float:
     return min(1.0, max(-1.0, (pwm - 1500) / 500))
 
 
+#: PX4 keeps PWM limits as uint16 microseconds
+PWM_RANGE_US = (0, 65535)
+
+
 def _per_output(text: str, n: int, name: str) -> list[int]:
     try:
         vals = [int(x) for x in text.split(",")]
     except ValueError:
         raise UserError(f"--{name}: expected integers in us, got '{text}'") from None
+    lo, hi = PWM_RANGE_US
+    if any(not lo <= v <= hi for v in vals):
+        raise UserError(f"--{name}: expected integers in {lo}..{hi} us, got '{text}'")
     if len(vals) == 1:
         return vals * n
     if len(vals) != n:
@@ -133,16 +142,22 @@ def _per_output(text: str, n: int, name: str) -> list[int]:
 
 def _controls(args: argparse.Namespace) -> dict[tuple[int, int], float]:
     ctl = {(0, 0): args.roll, (0, 1): args.pitch, (0, 2): args.yaw, (0, 3): args.thrust}
+    for name, v in zip(("roll", "pitch", "yaw", "thrust"), ctl.values()):
+        if not math.isfinite(v):
+            raise UserError(f"--{name} {v}: not a finite number")
     for spec in args.control:
         try:
             key, val = spec.split("=")
             g, i = key.split(":")
-            ctl[(int(g), int(i))] = float(val)
+            key = (int(g), int(i))
+            ctl[key] = float(val)
         except ValueError:
             raise UserError(f"--control: expected G:I=V (e.g. 3:5=0.2), got '{spec}'") from None
-    for k, v in ctl.items():
-        if not math.isfinite(v):
-            raise UserError(f"control {control_name(*k)}: not a finite number")
+        if not (0 <= key[0] < N_CONTROL_GROUPS and 0 <= key[1] < N_CONTROL_INDICES):
+            raise UserError(f"--control {spec}: PX4 control groups are 0..{N_CONTROL_GROUPS - 1}"
+                            f" and indices 0..{N_CONTROL_INDICES - 1}")
+        if not math.isfinite(ctl[key]):
+            raise UserError(f"--control {spec}: not a finite number")
     return ctl
 
 
@@ -154,6 +169,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     lo = _per_output(args.pwm_min, n, "pwm-min")
     hi = _per_output(args.pwm_max, n, "pwm-max")
     dis = _per_output(args.pwm_disarmed, n, "pwm-disarmed")
+    bad = [i + 1 for i in range(n) if lo[i] >= hi[i]]
+    if bad:
+        raise UserError(f"--pwm-min/--pwm-max: PWM_MIN must be below PWM_MAX (output "
+                        f"{bad[0]}: {lo[bad[0] - 1]} >= {hi[bad[0] - 1]})")
     if args.motors is None:
         motor = [isinstance(m, SimpleMixer) and any((c.group, c.index) == (0, 3)
                                                      for c in m.inputs) for m in mf.mixers]

@@ -7,12 +7,17 @@ import json
 import sys
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option, number, output_folder, path_word
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.gnc.control import WEIGHT_SETS
 from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
+
+#: the longest scenario ``sim run`` accepts, s (the thesis' longest is 36 s)
+MAX_DURATION_S = 600.0
+#: the plant, attitude and altitude rates ``sim run`` accepts, Hz
+RATE_RANGE_HZ = (1.0, 100000.0)
 
 
 def register(sub: Any) -> None:
@@ -25,17 +30,21 @@ def register(sub: Any) -> None:
         description="Run a built-in scenario (" + ", ".join(BUILTIN) + ") or a scenario TOML "
                     "file on the nonlinear model with sensor noise; write DIR/run.mcap, "
                     "DIR/metrics.json and PNG plots.")
-    p.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or TOML file")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("scenario", type=path_word("a scenario name or TOML file"), metavar="SCENARIO",
+                   help=f"built-in scenario name or TOML file (duration at most "
+                        f"{MAX_DURATION_S:g} s)")
+    p.add_argument("--out", type=output_folder, required=True, metavar="DIR",
+                   help="output folder")
+    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
+                   help="sensor-noise seed, 0..2^32-1 (default 0)")
     add_vehicle_option(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="lqr",
                    help="lqr (thesis LQRs, default) or cascade (PX4-style attitude/rate "
                         "controller through a generated mixer file)")
-    p.add_argument("--mixer", metavar="FILE",
+    p.add_argument("--mixer", metavar="FILE", type=path_word("a mixer file"),
                    help="PX4 main mixer file for --controller cascade (default: generated "
                         "for the vehicle)")
-    p.add_argument("--aux-mixer", metavar="FILE",
+    p.add_argument("--aux-mixer", metavar="FILE", type=path_word("a mixer file"),
                    help="PX4 aux (servo) mixer file for --controller cascade")
     p.add_argument("--estimator", choices=ESTIMATORS, default="improved",
                    help="estimator in the loop: improved (default: quaternion filter + "
@@ -44,18 +53,20 @@ def register(sub: Any) -> None:
                         "KF) or truth; all are always recorded")
     p.add_argument("--no-gps-altitude", action="store_true",
                    help="model-aided altitude KF without the GPS height and climb rate")
-    p.add_argument("--thrust-model-error", type=float, default=0.0, metavar="FRACTION",
+    p.add_argument("--thrust-model-error", type=number(-0.9, 10.0, above=True), default=0.0,
+                   metavar="FRACTION",
                    help="relative error of the model-aided KF's thrust model, e.g. 0.1 = "
                         "predicts 10 %% more thrust than the vehicle makes (default 0)")
     p.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="tuned",
                    help="LQR weights (default tuned; thesis-separate = eqs. 4.3.2-4.3.4, "
                         "thesis-estimators = eq. 4.5.1)")
-    p.add_argument("--attitude-rate", type=float, default=40.0, metavar="HZ",
+    rate = number(*RATE_RANGE_HZ)
+    p.add_argument("--attitude-rate", type=rate, default=40.0, metavar="HZ",
                    help="attitude loop rate (thesis 40 Hz)")
-    p.add_argument("--altitude-rate", type=float, default=20.0, metavar="HZ",
+    p.add_argument("--altitude-rate", type=rate, default=20.0, metavar="HZ",
                    help="altitude loop rate (thesis 20 Hz)")
-    p.add_argument("--plant-rate", type=float, default=1000.0, metavar="HZ",
-                   help="plant step rate (default 1000 Hz)")
+    p.add_argument("--plant-rate", type=rate, default=1000.0, metavar="HZ",
+                   help="plant step rate, 1..100000 Hz (default 1000 Hz)")
     p.add_argument("--tilt-compensation", choices=TILT_COMPENSATION, default="estimate",
                    help="rotor counter-tilt keeping the thrust vertical (default estimate)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -87,7 +98,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from tiltquad_px4.sim.run import run_to_folder
 
     vehicle = load_vehicle(args.vehicle)
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args.scenario)
     config = build_config(args)
     config.check()
     mixer = None
@@ -106,6 +117,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}/run.mcap, {args.out}/metrics.json"
           + ("" if args.no_plots else " and PNG plots"), file=sys.stderr)
     return 0
+
+
+def _scenario(name: str):
+    """The scenario ``name``, refused when it is not text or longer than MAX_DURATION_S."""
+    try:
+        scenario = load_scenario(name)
+    except UnicodeDecodeError:
+        raise UserError(f"{name}: not a text (TOML) file") from None
+    if scenario.duration > MAX_DURATION_S:
+        raise UserError(f"{name}: duration: {scenario.duration:g} s is above the maximum "
+                        f"{MAX_DURATION_S:g} s of sim run")
+    return scenario
 
 
 def _fmt(v: Any, nd: int = 2) -> str:

@@ -162,7 +162,7 @@ def design_lqr(A: np.ndarray, B: np.ndarray, weights: LqrWeights = THESIS_WITH_E
             raise UserError(
                 f"the {name} LQR needs every one of its states ({names}) controllable by the "
                 f"actuators at hover, but the controllability rank is {rank} < {n} (e.g. no "
-                "lateral force); use --controller cascade for this vehicle")
+                "lateral force); 'sim run --controller cascade' flies it without an LQR")
         Q, R = np.diag(np.asarray(q, dtype=float)), r * np.eye(m)
         K, _, poles = lqr(As, Bs, Q, R)
         subs.append(SubDesign(name, tuple(states), Q, R, K, poles))
