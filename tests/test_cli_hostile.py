@@ -142,48 +142,39 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         {"file": IN, "--to": CHOICE, "--out": OUT}, examples=8),
 }
 
-#: cases that fail today, to be fixed in the sitl, log and demo commands' own modules;
-#: ``run=False`` where a failing case would start a long run
-BRIDGE_FIELD = "the bridge's error names its field (x_s), not the option"
-BRIDGE_LATE = "checked only in the bridge subprocess: 'the bridge did not start' names no option"
-XFAIL = {
-    ("sitl", "bridge", "--gps-correlation-time"): (BRIDGE_FIELD, True),
-    ("sitl", "bridge", "--instance"): (BRIDGE_FIELD, True),
-    ("sitl", "bridge", "--port"): (BRIDGE_FIELD, True),
-    ("sitl", "bridge", "--seed"): ("a negative seed is accepted", True),
-    ("sitl", "bridge", "--speed"): ("inf accepted; a negative one named by its field", True),
-    ("sitl", "bridge", "--gps-rate"): ("a negative rate is accepted", True),
-    ("sitl", "bridge", "--stall-timeout"): (BRIDGE_FIELD, True),
-    ("sitl", "bridge", "--duration"): (BRIDGE_FIELD, True),
-    ("sitl", "bridge", "--rate"): ("nan: ValueError traceback", True),
-    ("sitl", "bridge", "--plant-dt"): ("nan: ValueError traceback", True),
-    ("sitl", "bridge", "--host"): ("a bad host: the error names no option", True),
-    ("sitl", "bridge", "--airframe"): ("a binary airframe: UnicodeDecodeError traceback", True),
-    ("sitl", "bridge", "--accept-timeout"): ("nan waits for ever", False),
-    ("sitl", "bridge", "--summary"): ("an unwritable file: the error names no file", True),
-    ("sitl", "bridge", "--ready-file"): ("an unwritable file: the error names no file", True),
-    ("sitl", "run", "--seed"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--home"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--speed"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--gps-correlation-time"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--rate"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--plant-dt"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--stall-timeout"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--channel-map"): (BRIDGE_LATE, False),
-    ("sitl", "run", "--timeout"): ("nan, 0 and negative limits are not refused", False),
-    ("sitl", "run", "--airframe"): ("a hostile file is not refused before the run", False),
-    ("sitl", "run", "--mixer"): ("a hostile file is not refused before the run", False),
-    ("sitl", "run", "--out"): ("an empty --out is not refused before the run", False),
-    ("demo", "--out"): ("an empty --out is not refused: the demo starts", False),
-    ("demo", "--seeds"): ("no upper bound: a huge --seeds starts an endless demo", False),
-    ("log", "report", "files"): ("an empty word reads as '.', the error names no file", True),
-    ("log", "info", "file"): ("an empty word reads as '.', the error names no file", True),
-    ("log", "export", "file"): ("an empty word reads as '.', the error names no file", True),
-    ("log", "compare", "a"): ("an empty word reads as '.', the error names no file", True),
-    ("log", "compare", "b"): ("an empty word reads as '.', the error names no file", True),
-    ("log", "report", "--jobs"): ("0 and negative accepted for a single log", True),
-    ("log", "compare", "--json"): ("an empty --json: '.: cannot write' names no option", True),
-}
+#: cases that fail today, to be fixed in the sitl, log and demo commands' own modules:
+#: (command words, options) -> (reason, run); ``run=False`` where a failure starts a long run
+FAILING_TODAY = [
+    (("sitl", "bridge"), ("--gps-correlation-time", "--instance", "--port", "--stall-timeout",
+                          "--duration"), "the bridge's error names its field, not the option",
+     True),
+    (("sitl", "bridge"), ("--seed", "--gps-rate"), "a negative value is accepted", True),
+    (("sitl", "bridge"), ("--speed",), "inf accepted; a negative one named by its field", True),
+    (("sitl", "bridge"), ("--rate", "--plant-dt"), "nan: ValueError traceback", True),
+    (("sitl", "bridge"), ("--host",), "a bad host: the error names no option", True),
+    (("sitl", "bridge"), ("--airframe",), "a binary airframe: UnicodeDecodeError traceback",
+     True),
+    (("sitl", "bridge"), ("--accept-timeout",), "nan waits for ever", False),
+    (("sitl", "bridge"), ("--summary", "--ready-file"), "an unwritable file: the error names "
+     "no file", True),
+    (("sitl", "run"), ("--seed", "--home", "--speed", "--gps-correlation-time", "--rate",
+                       "--plant-dt", "--stall-timeout", "--channel-map"),
+     "checked only in the bridge subprocess: 'the bridge did not start' names no option", False),
+    (("sitl", "run"), ("--timeout",), "nan, 0 and negative limits are not refused", False),
+    (("sitl", "run"), ("--airframe", "--mixer"), "a hostile file is not refused before the run",
+     False),
+    (("sitl", "run"), ("--out",), "an empty --out is not refused before the run", False),
+    (("demo",), ("--out",), "an empty --out is not refused: the demo starts", False),
+    (("demo",), ("--seeds",), "no upper bound: a huge --seeds starts an endless demo", False),
+    (("log", "report"), ("files",), "an empty word reads as '.', the error names no file", True),
+    (("log", "info"), ("file",), "an empty word reads as '.', the error names no file", True),
+    (("log", "export"), ("file",), "an empty word reads as '.', the error names no file", True),
+    (("log", "compare"), ("a", "b"), "an empty word reads as '.', the error names no file", True),
+    (("log", "report"), ("--jobs",), "0 and negative accepted for a single log", True),
+    (("log", "compare"), ("--json",), "an empty --json: '.: cannot write' names no option", True),
+]
+XFAIL = {path + (option,): (why, run) for path, options, why, run in FAILING_TODAY
+         for option in options}
 
 
 # -- the argparse tree -----------------------------------------------------------------------
