@@ -71,6 +71,7 @@ class Command:
     examples: int = 12
     seconds: float = 30.0
     drop: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    refusal: tuple[str, ...] = ()      # hostile-only: a value refused up front, given with flags
 
 
 VEH = IN        # --vehicle: a built-in name or a TOML file
@@ -123,7 +124,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         {**COMMON_SITL, "--px4": IN, "--airframe": IN, "--mixer": IN, "--maneuver": CHOICE,
          "--out": OUT, "--client": CHOICE, "--no-netns": FLAG, "--timeout": Num(1),
          "--keep-workdir": FLAG, "--no-report": FLAG},
-        ok=(0, 1), hostile_only=True, examples=2, seconds=4.0),
+        ok=(0, 1), hostile_only=True, examples=2, seconds=4.0, refusal=("--instance", "10")),
     ("demo",): Command(("demo", "--out", "{out}"),
                        {"--out": OUT, "--vehicle": VEH, "--seeds": Num(1, 1000, True),
                         "--jobs": Num(1, None, True)}, hostile_only=True, examples=4,
@@ -362,10 +363,10 @@ def fill(command: Command, option: str, value: str | None, inputs, cwd: Path,
     if option.startswith("--"):
         for extra in command.drop.get(option, ()):
             words.remove(extra)
+        kind = command.options[option]
         if option in words:                  # replace the base value
             i = words.index(option)
-            del words[i:i + 2]
-        kind = command.options[option]
+            del words[i:i + (1 if kind is FLAG else 2)]
         if kind is FLAG:
             words.append(option)
         else:
@@ -445,7 +446,7 @@ def test_hostile_value_is_refused_or_handled(path, option, inputs, tmp_path, mon
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     counter = iter(range(10**6))
 
-    def one(value: str | None, joined: bool) -> None:
+    def one(value: str | None, joined: bool, extra: tuple[str, ...] = ()) -> None:
         cwd = tmp_path / f"case{next(counter)}"
         cwd.mkdir()
         (cwd / "existing-file").write_text("not a folder\n")
@@ -455,8 +456,10 @@ def test_hostile_value_is_refused_or_handled(path, option, inputs, tmp_path, mon
             value = str(cwd / "existing-file")
         before, inputs_before = tree(cwd), tree(inputs["scenario"].parent)
         argv, outs = fill(command, option, value, inputs, cwd, joined)
-        res = run_cli(argv, command.seconds)
-        files = [w for w in argv if command.options[option] is FLAG and Path(w).is_file()]
+        res = run_cli(argv + list(extra), command.seconds)
+        assert not extra or (res.code == 2 and extra[0] in res.err), res.err
+        files = [w for w in argv if command.options[option] is FLAG and Path(w).is_file()] \
+            + list(extra[:1])
         judge(res, command, option, action, value, files)
         allowed = [o if o.is_absolute() else cwd / o for o in outs]
         new = {cwd / p for p in tree(cwd) - before}
@@ -467,9 +470,8 @@ def test_hostile_value_is_refused_or_handled(path, option, inputs, tmp_path, mon
         shutil.rmtree(cwd, ignore_errors=True)
 
     if kind is FLAG:
-        if command.hostile_only:
-            pytest.skip("a flag alone is a valid, long run of this command")
-        one(None, False)
+        # a flag alone would be a long run: it is parsed, and the run refused by another option
+        one(None, False, command.refusal if command.hostile_only else ())
         return
 
     @settings(max_examples=command.examples, deadline=None, database=None,
