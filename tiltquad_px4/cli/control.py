@@ -14,6 +14,8 @@ from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
 from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.vehicle import load_vehicle
 
+__all__ = ["cmd_design", "design_report", "register"]
+
 
 def register(sub: Any) -> None:
     ctl = sub.add_parser("control", help="controller design: LQR gains, poles, margins")

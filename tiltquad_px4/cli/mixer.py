@@ -23,6 +23,9 @@ from tiltquad_px4.px4.mixer_file import (
     read_mixer_file,
 )
 
+__all__ = ["cmd_check", "cmd_compare", "cmd_eval", "cmd_generate", "cmd_show", "hil_value",
+           "PWM_RANGE_US", "register"]
+
 
 def register(sub: Any) -> None:
     mixer = sub.add_parser("mixer", help="PX4 legacy mixer files: check, eval, show, compare, "

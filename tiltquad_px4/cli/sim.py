@@ -14,6 +14,9 @@ from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
 
+__all__ = ["build_config", "cmd_run", "cmd_scenarios", "MAX_DURATION_S", "RATE_RANGE_HZ",
+           "register", "summary"]
+
 #: the longest scenario ``sim run`` accepts, s (the thesis' longest is 36 s)
 MAX_DURATION_S = 600.0
 #: the plant, attitude and altitude rates ``sim run`` accepts, Hz

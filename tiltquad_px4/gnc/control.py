@@ -18,6 +18,12 @@ from scipy.linalg import solve_continuous_are
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.model.rotations import quaternion_error
 
+__all__ = ["ALTITUDE_STATES", "ATTITUDE_STATES", "bryson", "CascadeController", "CascadeGains",
+           "DeadBandCompensator", "design_lqr", "loop_margins", "LoopMargins", "lqr",
+           "LqrController", "LqrDesign", "LqrWeights", "POSITION_STATES", "PositionGains",
+           "STATE_NAMES", "SubDesign", "THESIS_BRYSON", "THESIS_SEPARATE",
+           "THESIS_WITH_ESTIMATORS", "TUNED", "WEIGHT_SETS", "wrap_angle"]
+
 #: sub-state indices into the 12-state vector
 ATTITUDE_STATES = (0, 1, 2, 6, 7, 8)
 ALTITUDE_STATES = (5, 11)

@@ -21,6 +21,10 @@ from tiltquad_px4.model.rotations import (
     rotation_matrix,
 )
 
+__all__ = ["AcceleratedAltitudeKf", "ComplementaryGains", "magnetometer_angles", "Q_EKF",
+           "Q_KF_ALT", "QuaternionAttitudeFilter", "R_EKF", "R_KF_ALT_PA2", "ThesisAltitudeKf",
+           "ThesisAttitudeEkf", "VerticalEstimate"]
+
 #: eq. 4.4.14
 Q_EKF = (0.02, 0.02, 5.0)
 R_EKF = (0.093, 0.088, 0.245, 0.301, 0.196, 0.054, 0.054, 0.029)

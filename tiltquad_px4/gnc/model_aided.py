@@ -30,6 +30,8 @@ from tiltquad_px4.model.actuators import (
 )
 from tiltquad_px4.model.dynamics import R_KT, PlantArrays, thrust_direction
 
+__all__ = ["ModelAidedAltitudeKf", "ModelAidedNoise", "N_STATE", "ThrustModel"]
+
 N_STATE = 4
 
 

@@ -14,6 +14,10 @@ from numba import njit
 
 from tiltquad_px4.model.vehicle import Motor, Propeller, Servo
 
+__all__ = ["motor_pwm_for_speed", "motor_row", "motor_speed_command", "quantise_pwm",
+           "servo_angle_target", "servo_hold", "servo_pwm_for_angle", "servo_row",
+           "steady_motor_speed", "steady_servo_angle", "thrust", "torque"]
+
 # packed motor row: pwm_min, pwm_max, pwm_zero, dead_zone, gain, tau, resolution
 M_MIN, M_MAX, M_ZERO, M_DEAD, M_GAIN, M_TAU, M_RES = range(7)
 # packed servo row: pwm_min, pwm_max, trim, gain, angle_min, angle_max, dead_band, tau, rate, res

@@ -28,6 +28,11 @@ from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.rotations import cross
 from tiltquad_px4.model.vehicle import Vehicle
 
+__all__ = ["actuator_units", "allocate", "allocate_px4_custom", "Allocation", "AXES", "AXIS_ROWS",
+           "clean", "CLEAN_REL", "hover_signal", "normalisation", "per_thrust_setpoint",
+           "px4_custom_effectiveness", "RANK_REL_TOL", "relative_thrust", "thrust_model_factor",
+           "thrust_model_slope", "uncontrollable_axes"]
+
 AXES = ("roll", "pitch", "yaw", "thrust")
 AXIS_ROWS = ("Mx", "My", "Mz", "T")
 #: relative size below which a computed number is noise (cleaned to 0 for deterministic output)

@@ -45,6 +45,10 @@ from tiltquad_px4.model.rotations import (
 )
 from tiltquad_px4.model.vehicle import Vehicle
 
+__all__ = ["BatchPlant", "forces_moments", "initial_state", "NSTATE_RIGID", "Plant", "PlantArrays",
+           "R_AX0", "R_LEN", "R_POS", "R_SPIN", "R_TAX0", "R_TAX1", "rhs", "thrust_direction",
+           "thrust_directions", "WS_ROWS"]
+
 if TYPE_CHECKING:  # the trim is computed in linear, which builds on this module
     from tiltquad_px4.model.linear import Trim
 

@@ -25,6 +25,12 @@ from tiltquad_px4.model.rotations import (
 )
 from tiltquad_px4.model.vehicle import Vehicle
 
+__all__ = ["a_thesis_form", "analytic_ab", "BV_ROWS", "bv_thesis_form", "controllability_matrix",
+           "effectiveness_analytic", "EFFECTIVENESS_ROWS", "hover_trim", "linearize",
+           "LinearModel", "max_relative_error", "MEASURED", "measurement_matrix",
+           "numerical_jacobians", "observability_matrix", "require_thesis_layout",
+           "state_derivative", "STATE_NAMES", "Trim"]
+
 STATE_NAMES = ["p", "q", "r", "vx", "vy", "vz", "roll", "pitch", "yaw", "x", "y", "z"]
 BV_ROWS = ["p'", "q'", "r'", "u'", "v'", "w'"]
 EFFECTIVENESS_ROWS = ["Mx", "My", "Mz", "Fx", "Fy", "Fz"]

@@ -17,6 +17,9 @@ from tiltquad_px4.model.actuators import motor_pwm_for_speed, servo_pwm_for_angl
 from tiltquad_px4.model.linear import require_thesis_layout
 from tiltquad_px4.model.vehicle import Vehicle
 
+__all__ = ["ActuatorSetting", "horizontal_x", "horizontal_y", "pitch_by_tilt",
+           "pitch_position_hold", "roll", "roll_position_hold", "vertical", "yaw"]
+
 
 @dataclass(frozen=True)
 class ActuatorSetting:

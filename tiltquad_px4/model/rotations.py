@@ -14,6 +14,13 @@ import math
 import numpy as np
 from numba import njit
 
+__all__ = ["body_to_ned", "cross", "cross3", "euler_from_quaternion", "euler_of",
+           "euler_rate_matrix", "hamilton", "ned_to_body", "ned_to_body3", "quaternion_error",
+           "quaternion_from_euler", "quaternion_from_matrix", "quaternion_of",
+           "quaternion_product", "quaternion_rate", "rotate_about", "rotate_by_vector",
+           "rotation_derivatives", "rotation_from_euler", "rotation_into", "rotation_matrix",
+           "yaw_of"]
+
 # --------------------------------------------------------------------------- kernels
 
 

@@ -27,6 +27,10 @@ import numpy as np
 
 from tiltquad_px4.model.rotations import cross, ned_to_body
 
+__all__ = ["Accelerometer", "altitude_from_pressure", "BARO_EXPONENT", "BARO_SCALE_HEIGHT_M",
+           "Barometer", "EARTH_RADIUS_M", "Gps", "GpsFix", "Gyroscope", "Magnetometer",
+           "ned_to_geodetic", "noise_sigma", "pressure_at_altitude", "quantise", "SensorSuite"]
+
 #: ISA barometric formula constants of eq. 2.6.6
 BARO_SCALE_HEIGHT_M = 44330.0
 BARO_EXPONENT = 5.255

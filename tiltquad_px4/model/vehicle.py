@@ -19,6 +19,10 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 
+__all__ = ["Accelerometer", "Barometer", "builtin_vehicles", "Gps", "Gyroscope", "load_vehicle",
+           "Magnetometer", "Motor", "parse_vehicle", "Propeller", "Rotor", "Sensors", "Servo",
+           "SPINS", "Tilt", "TILT_MODELS", "Vec3", "Vehicle", "vehicle_to_dict", "vehicle_to_toml"]
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover

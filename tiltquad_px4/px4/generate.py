@@ -40,6 +40,13 @@ from tiltquad_px4.model.rotations import cross
 from tiltquad_px4.model.vehicle import Vehicle, builtin_vehicles, load_vehicle
 from tiltquad_px4.px4.mixer_file import parse_mixer_text
 
+__all__ = ["AXIS_TEXT", "file_stem", "generate", "hover_thrust", "HoverThrust", "LAYOUTS",
+           "legacy_airframe_text", "LEGACY_AUTOSTART", "legacy_mixer_text", "load_vehicle_source",
+           "modern_airframe_text", "MODERN_AUTOSTART", "modern_config", "ModernConfig",
+           "MPC_THR_HOVER_RANGE", "Param", "params_text", "PX4_RATE_LOOP_DT", "PX4_TARGETS",
+           "PX4_YAW_TQ_CUTOFF_HZ", "PX4_YAWRATE_P", "servo_role", "sitl_gps_delay_ms",
+           "SITL_GROUND_EFFECT", "SITL_ONLY_MODERN", "VehicleSource", "yaw_loop", "YawLoop"]
+
 LAYOUTS = ("main4+aux4", "main8")
 PX4_TARGETS = ("legacy", "modern", "both")
 LEGACY_AUTOSTART = 4100  #: PX4's Tilt-Quadrotor airframe number (legacy)

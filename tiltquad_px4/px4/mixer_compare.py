@@ -26,6 +26,8 @@ from tiltquad_px4.px4.mixer_file import (
     pwm_exact,
 )
 
+__all__ = ["Coefficient", "compare", "Comparison", "format_comparison", "REL_TOL", "THRUST"]
+
 THRUST = (0, 3)
 REL_TOL = 0.02  #: relative tolerance for "the same" in rules 2 and 3
 

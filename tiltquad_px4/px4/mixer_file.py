@@ -35,6 +35,11 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 
+__all__ = ["control_name", "CONTROL_NAMES", "ControlInput", "DEFAULT_OUTPUT", "Diagnostic",
+           "LIMIT_RAW", "LINE_BUFFER_BYTES", "LOAD_BUFFER_BYTES", "MixerFile", "MixerFileError",
+           "N_CONTROL_GROUPS", "N_CONTROL_INDICES", "NullMixer", "parse_mixer_text", "pwm_exact",
+           "pwm_from_output", "read_mixer_file", "Scaler", "SimpleMixer", "UnsupportedMixer"]
+
 #: PX4 ``mixer load`` reads the kept lines into a buffer of this many bytes (``mixer.cpp``)
 LOAD_BUFFER_BYTES = 2048
 #: ``load_mixer_file`` reads lines with ``fgets`` into a buffer of this many bytes

@@ -25,6 +25,10 @@ import numpy as np
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import SimConfig
 
+__all__ = ["BaroNoise", "build_summary", "ESTIMATION_RULE", "html_report", "Job",
+           "LIMIT_CYCLE_RUNS", "MIXER_SCENARIO", "run_demo", "TABLE_4_2", "TABLE_4_3",
+           "table_markdown"]
+
 #: thesis table 4.2 (attitude EKF error; the "RMSE [deg^2]" column read as printed)
 TABLE_4_2 = {"roll": {"rmse": 0.114, "mean": 0.242, "max": 0.551},
              "pitch": {"rmse": 0.161, "mean": 0.233, "max": 0.306},

@@ -15,6 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["MIN_CROSSINGS", "Oscillation", "run_limit_cycles", "sustained_oscillation",
+           "YAW_TOLERANCE_DEG"]
+
 #: yaw swing [deg peak to peak] beyond which a sustained oscillation is a limit cycle
 YAW_TOLERANCE_DEG = 0.5
 #: crossings of the detrended mean: two full periods

@@ -17,6 +17,8 @@ import numpy as np
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.px4.mixer_file import pwm_from_output, read_mixer_file
 
+__all__ = ["mixer_for", "MixerPwm"]
+
 
 class MixerPwm:
     """Callable (roll, pitch, yaw, thrust) -> PWM of every actuator through mixer files."""

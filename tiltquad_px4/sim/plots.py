@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["DEG", "plot_run"]
+
 DEG = 180.0 / np.pi
 
 

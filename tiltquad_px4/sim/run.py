@@ -21,6 +21,8 @@ from tiltquad_px4.sim.run_metrics import run_metrics
 from tiltquad_px4.sim.scenarios import Scenario
 from tiltquad_px4.sim.simulator import SimConfig, Simulation
 
+__all__ = ["run_to_folder", "SIM_CHANNELS"]
+
 _EST_FIELDS = {**{k: Field("number", "rad") for k in ("roll", "pitch", "yaw")},
                "z": Field("number", "m (NED)"), "vz": Field("number", "m/s (NED)"),
                "gyro_bias": Field("array", "rad/s", 3)}

@@ -16,6 +16,9 @@ import numpy as np
 from tiltquad_px4.sim.metrics import error_stats, resample, step_response, wrap_angle
 from tiltquad_px4.sim.scenarios import ANGLE_SIGNALS, Scenario
 
+__all__ = ["altitude_drop", "drift", "ESTIMATE_TOPICS", "estimation_errors", "run_metrics",
+           "step_records", "step_windows"]
+
 #: estimate channels of the two estimator families (the in-loop one is also /estimate/state)
 ESTIMATE_TOPICS = {"thesis": "/estimate/thesis", "improved": "/estimate/improved",
                    "accel_aided": "/estimate/accel_aided"}

@@ -49,6 +49,9 @@ from tiltquad_px4.model.rotations import (
 from tiltquad_px4.model.sensors import Gps, SensorSuite
 from tiltquad_px4.sim.scenarios import Scenario
 
+__all__ = ["CONTROLLERS", "ESTIMATORS", "ReferenceGenerator", "SimConfig", "SimResult",
+           "Simulation", "Sink", "TILT_COMPENSATION"]
+
 CONTROLLERS = ("lqr", "cascade")
 #: in the loop: improved (quaternion filter + model-aided altitude KF), accel-aided (quaternion
 #: filter + the accelerometer-aided altitude KF), thesis (Algorithm 1 + eqs. 4.4.15-4.4.17), truth

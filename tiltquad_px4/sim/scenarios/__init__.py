@@ -32,6 +32,9 @@ from pathlib import Path
 
 from tiltquad_px4.errors import UserError
 
+__all__ = ["ANGLE_SIGNALS", "BUILTIN", "load_scenario", "parse_scenario", "ReferenceStep",
+           "Scenario", "SIGNALS"]
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
