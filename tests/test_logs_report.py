@@ -9,7 +9,7 @@ import pytest
 
 from tiltquad_px4.cli import main
 
-ISSUE_ACTUATOR_KEYS = {"index", "name", "min_us", "mean_us", "max_us", "std_us",
+DOCUMENTED_ACTUATOR_KEYS = {"index", "name", "min_us", "mean_us", "max_us", "std_us",
                        "saturation_fraction"}
 
 
@@ -36,7 +36,7 @@ def test_every_shared_log_reports_without_error(batch, shared_dir):
         assert f"href='{e['name']}/report.html'" in index
 
 
-def test_metrics_json_has_the_issue_keys(batch):
+def test_metrics_json_has_the_documented_keys(batch):
     _, out, entries = batch
     for e in entries:
         m = json.loads((out / e["name"] / "metrics.json").read_text())
@@ -47,7 +47,7 @@ def test_metrics_json_has_the_issue_keys(batch):
             assert ax in ("roll", "pitch", "yaw")
             assert {"rmse_deg", "max_abs_error_deg", "lag_s"} <= set(d)
         for a in m["actuators"]:
-            assert ISSUE_ACTUATOR_KEYS <= set(a)
+            assert DOCUMENTED_ACTUATOR_KEYS <= set(a)
         if m["format"] == "ulog":
             assert set(m["attitude"]) == {"roll", "pitch", "yaw"}
 

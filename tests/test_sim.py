@@ -18,7 +18,7 @@ from tiltquad_px4.sim.run import run_to_folder
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import SimConfig
 
-ISSUE_SCENARIOS = ["attitude-steps", "altitude-step", "altitude-under-attitude-steps",
+THESIS_SCENARIOS = ["attitude-steps", "altitude-step", "altitude-under-attitude-steps",
                    "position-steps", "position-hold", "estimation", "full-system",
                    "unfavourable-start", "flight-test"]
 
@@ -52,8 +52,8 @@ def roll_step(tmp_path: Path) -> Path:
     return p
 
 
-def test_builtin_scenarios_are_the_issue_list():
-    assert list(BUILTIN) == ISSUE_SCENARIOS
+def test_builtin_scenarios_are_the_thesis_list():
+    assert list(BUILTIN) == THESIS_SCENARIOS
     unf = load_scenario("unfavourable-start")
     assert np.degrees(unf.initial_euler[:2]).tolist() == pytest.approx([-15.0, 15.0])
     ft = load_scenario("flight-test")

@@ -1,4 +1,4 @@
-"""Vehicle description: loading, TOML round trip and bad-input messages (issue: model)."""
+"""Vehicle description: loading, TOML round trip and bad-input messages."""
 
 from __future__ import annotations
 

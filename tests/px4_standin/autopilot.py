@@ -300,7 +300,7 @@ class StandInAutopilot:
 
     # -- outputs ------------------------------------------------------------------------------
     def controls(self) -> list[float]:
-        """controls[16] as pwm_out_sim sends them (px4-interfaces.md 2.5 and 9).
+        """controls[16] as pwm_out_sim sends them (PX4 src/modules/simulation/pwm_out_sim).
 
         Mixer output v (-1..1) of a motor -> (v + 1) / 2 in 0..1, of a servo -> v; modern PX4
         puts output k on the channel whose PWM_MAIN_FUNC is Motor k / Servo k, legacy PX4 sends

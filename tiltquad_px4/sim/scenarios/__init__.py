@@ -43,7 +43,7 @@ else:  # pragma: no cover
 SIGNALS = ("roll", "pitch", "yaw", "x", "y", "z")
 ANGLE_SIGNALS = ("roll", "pitch", "yaw")
 
-#: the built-in scenarios, in the thesis' order (issue names)
+#: the built-in scenarios, in the order of the thesis' figures
 BUILTIN = (
     "attitude-steps", "altitude-step", "altitude-under-attitude-steps", "position-steps",
     "position-hold", "estimation", "full-system", "unfavourable-start", "flight-test",
