@@ -3,8 +3,8 @@ through PX4's mixer formula, determinism and the committed outputs, and the mode
 parameters rebuilt the way PX4's Custom effectiveness builds its matrix.
 
 Independent truth: the Appendix A sign pattern (the thesis' hand-written mixers), PX4's
-SimpleMixer and PWM
-formula (evaluated by the mixer reader, itself tested by hand in test_mixer_file.py), PX4's
+SimpleMixer and PWM formula (evaluated by the mixer reader, itself tested by hand in
+test_mixer_file.py), PX4's
 ``ActuatorEffectivenessRotors`` (moment ``ct (p x axis) - ct km axis``, thrust ``ct axis``;
 Custom disables km), ``ActuatorEffectivenessControlSurfaces`` (torque column, zero force) and
 ``ControlAllocationPseudoInverse`` (pinv, thrust columns divided by the mean thrust-row norm,
