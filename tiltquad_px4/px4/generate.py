@@ -470,13 +470,27 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
     """
     factor = thrust_model_factor(v)
     c = allocate_px4_custom(v, a, factor)
-    s = c.command_wrench
-    pos = np.array([r.position for r in v.rotors], float)
-    e_rep = c.effectiveness  # per PX4 unit: motors per unit thrust set-point
     full = per_thrust_setpoint(a, a.effectiveness, factor)
+    emitted = np.zeros_like(c.effectiveness)
     params: list[Param] = [Param("CA_AIRFRAME", 9, INT32), Param("MAV_TYPE", 2, INT32),
                            Param("CA_ROTOR_COUNT", v.n_motors, INT32)]
-    emitted = np.zeros_like(e_rep)
+    params += _rotor_params(v, c, full, emitted)
+    params += _servo_params(a, c, emitted)
+    outs, hil = _output_params(a)
+    hover = hover_thrust(a, factor)
+    tune = (Param("MC_YAW_TQ_CUTOFF", 0.0, REAL32), Param("THR_MDL_FAC", factor, REAL32),
+            Param("MPC_THR_HOVER", hover.value, REAL32))
+    return ModernConfig(a, c, tuple(params), tuple(outs), tuple(hil), clean(emitted), tune,
+                        hover, yaw_loop(v, a, c), clean(full))
+
+
+def _rotor_params(v: Vehicle, c, full: np.ndarray, emitted: np.ndarray) -> list[Param]:
+    """CA_ROTORk_P*, _A*, _CT, _KM of each rotor; fills the rotors' columns of ``emitted``
+    with what PX4's ActuatorEffectivenessRotors builds from them (``ct (p x axis)``,
+    ``ct axis``)."""
+    s, e_rep = c.command_wrench, c.effectiveness
+    pos = np.array([r.position for r in v.rotors], float)
+    params: list[Param] = []
     for k, r in enumerate(v.rotors):
         f = e_rep[3:6, k]
         thrust = float(np.linalg.norm(f))
@@ -494,8 +508,15 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
         params.append(Param(f"CA_ROTOR{k}_KM", km, REAL32))
         emitted[0:3, k] = ct * cross(pos[k], axis)
         emitted[3:6, k] = ct * axis
+    return params
+
+
+def _servo_params(a: Allocation, c, emitted: np.ndarray) -> list[Param]:
+    """CA_SV_CS_COUNT and each servo's torque-only surface (type 12, TRQ_R/P/Y, TRIM), as
+    PX4's ActuatorEffectivenessControlSurfaces reads them; fills their ``emitted`` columns."""
+    s, e_rep = c.command_wrench, c.effectiveness
     servos = [i for i, kd in enumerate(a.kinds) if kd == "servo"]
-    params.append(Param("CA_SV_CS_COUNT", len(servos), INT32))
+    params = [Param("CA_SV_CS_COUNT", len(servos), INT32)]
     for j, i in enumerate(servos):
         trq = e_rep[0:3, i] / np.array([s[0], s[1], s[2]])
         half = (a.pwm_max[i] - a.pwm_min[i]) / 2.0
@@ -505,6 +526,12 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
             params.append(Param(f"CA_SV_CS{j}_TRQ_{ax}", float(val), REAL32))
         params.append(Param(f"CA_SV_CS{j}_TRIM", float(trim) + 0.0, REAL32))
         emitted[0:3, i] = trq
+    return params
+
+
+def _output_params(a: Allocation) -> tuple[list[Param], list[Param]]:
+    """PWM_MAIN_FUNCn / HIL_ACT_FUNCn (Motor k, Servo k) and PWM_MAIN_MIN/MAX/DISn."""
+    servos = [i for i, kd in enumerate(a.kinds) if kd == "servo"]
     outs: list[Param] = []
     hil: list[Param] = []
     for n, kd in enumerate(a.kinds):
@@ -516,11 +543,7 @@ def modern_config(v: Vehicle, a: Allocation) -> ModernConfig:
         outs += [Param(f"PWM_MAIN_MIN{n + 1}", int(a.pwm_min[n]), INT32),
                  Param(f"PWM_MAIN_MAX{n + 1}", int(a.pwm_max[n]), INT32),
                  Param(f"PWM_MAIN_DIS{n + 1}", dis, INT32)]
-    hover = hover_thrust(a, factor)
-    tune = (Param("MC_YAW_TQ_CUTOFF", 0.0, REAL32), Param("THR_MDL_FAC", factor, REAL32),
-            Param("MPC_THR_HOVER", hover.value, REAL32))
-    return ModernConfig(a, c, tuple(params), tuple(outs), tuple(hil), clean(emitted), tune,
-                        hover, yaw_loop(v, a, c), clean(full))
+    return outs, hil
 
 
 def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) -> list[str]:
@@ -748,49 +771,15 @@ def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "m
     a = allocate(v, lateral=lateral)
     out = Path(out_dir)
     files: dict[Path, str] = {}
-    stem = file_stem(v.name)
     opts = " --lateral-forces" if lateral else ""
     if px4 in ("legacy", "both"):
         cmd = (f"tiltquad-px4 mixer generate --vehicle {spec} --out DIR --px4 legacy "
                f"--layout {layout}" + (f" --mixer-name {mixer_name}"
                                        if mixer_name != "tilt_quad" else "") + opts)
-        motors = list(range(a.n_motors))
-        servos = list(range(a.n_motors, len(a.kinds)))
-        if layout == "main4+aux4":
-            note = [f"Layout main4+aux4: motors on MAIN1-{len(motors)} ({mixer_name}.main.mix), "
-                    f"tilt servos on AUX1-{len(servos)} ({mixer_name}.aux.mix)."]
-            files[out / "mixers" / f"{mixer_name}.main.mix"] = legacy_mixer_text(
-                v, src, a, motors, [f"MAIN{k + 1}" for k in range(len(motors))],
-                f"Tilt-Quadrotor mixer for PX4FMU (1/2): motors of {v.name}", note, cmd)
-            if servos:
-                files[out / "mixers" / f"{mixer_name}.aux.mix"] = legacy_mixer_text(
-                    v, src, a, servos, [f"AUX{k + 1}" for k in range(len(servos))],
-                    f"Tilt-Quadrotor mixer for PX4FMU (2/2): tilt servos of {v.name}", note, cmd)
-            files[out / "airframes" / "legacy" / "init.d" / "airframes" /
-                  f"{LEGACY_AUTOSTART}_tiltquadrotor"] = legacy_airframe_text(
-                v, src, a, mixer_name, layout, cmd, sitl=False)
-        else:
-            name8 = f"{mixer_name}_main8"
-            n = len(a.kinds)
-            if n > 16:
-                raise UserError(f"vehicle {v.name}: {n} actuators do not fit the 16 main outputs")
-            note = [f"Layout main8: all {n} actuators on MAIN1-{n} in one file ({name8}.main.mix)"
-                    ": legacy SITL",
-                    "sends only the main outputs to the simulator."]
-            files[out / "mixers" / f"{name8}.main.mix"] = legacy_mixer_text(
-                v, src, a, motors + servos, [f"MAIN{k + 1}" for k in range(n)],
-                f"Tilt-Quadrotor mixer for PX4FMU: motors and tilt servos of {v.name}", note, cmd)
-            files[out / "airframes" / "legacy" / "init.d-posix" / "airframes" /
-                  f"{MODERN_AUTOSTART}_{stem}"] = legacy_airframe_text(
-                v, src, a, name8, layout, cmd, sitl=True)
+        files.update(_legacy_files(v, src, a, out, layout, mixer_name, cmd))
     if px4 in ("modern", "both"):
         cmd = f"tiltquad-px4 mixer generate --vehicle {spec} --out DIR --px4 modern" + opts
-        mc = modern_config(v, a)
-        hw = out / "airframes" / "init.d" / "airframes" / f"{MODERN_AUTOSTART}_{stem}_tiltquad"
-        files[hw] = modern_airframe_text(v, src, mc, cmd, sitl=False)
-        sitl = out / "airframes" / "init.d-posix" / "airframes" / f"{MODERN_AUTOSTART}_{stem}"
-        files[sitl] = modern_airframe_text(v, src, mc, cmd, sitl=True)
-        files[out / "airframes" / f"{stem}.params"] = params_text(v, src, mc, cmd)
+        files.update(_modern_files(v, src, a, out, cmd))
     for path, text in files.items():
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -798,3 +787,52 @@ def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "m
         except OSError as exc:
             raise UserError(f"{path}: cannot write: {exc.strerror or exc}") from None
     return sorted(files)
+
+
+def _legacy_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path, layout: str,
+                  mixer_name: str, cmd: str) -> dict[Path, str]:
+    """The legacy mixers and airframe of one layout (main4+aux4 for hardware, main8 for SITL,
+    which sends only the main outputs to the simulator)."""
+    motors = list(range(a.n_motors))
+    servos = list(range(a.n_motors, len(a.kinds)))
+    files: dict[Path, str] = {}
+    if layout == "main4+aux4":
+        note = [f"Layout main4+aux4: motors on MAIN1-{len(motors)} ({mixer_name}.main.mix), "
+                f"tilt servos on AUX1-{len(servos)} ({mixer_name}.aux.mix)."]
+        files[out / "mixers" / f"{mixer_name}.main.mix"] = legacy_mixer_text(
+            v, src, a, motors, [f"MAIN{k + 1}" for k in range(len(motors))],
+            f"Tilt-Quadrotor mixer for PX4FMU (1/2): motors of {v.name}", note, cmd)
+        if servos:
+            files[out / "mixers" / f"{mixer_name}.aux.mix"] = legacy_mixer_text(
+                v, src, a, servos, [f"AUX{k + 1}" for k in range(len(servos))],
+                f"Tilt-Quadrotor mixer for PX4FMU (2/2): tilt servos of {v.name}", note, cmd)
+        files[out / "airframes" / "legacy" / "init.d" / "airframes" /
+              f"{LEGACY_AUTOSTART}_tiltquadrotor"] = legacy_airframe_text(
+            v, src, a, mixer_name, layout, cmd, sitl=False)
+        return files
+    name8 = f"{mixer_name}_main8"
+    n = len(a.kinds)
+    if n > 16:
+        raise UserError(f"vehicle {v.name}: {n} actuators do not fit the 16 main outputs")
+    note = [f"Layout main8: all {n} actuators on MAIN1-{n} in one file ({name8}.main.mix)"
+            ": legacy SITL",
+            "sends only the main outputs to the simulator."]
+    files[out / "mixers" / f"{name8}.main.mix"] = legacy_mixer_text(
+        v, src, a, motors + servos, [f"MAIN{k + 1}" for k in range(n)],
+        f"Tilt-Quadrotor mixer for PX4FMU: motors and tilt servos of {v.name}", note, cmd)
+    files[out / "airframes" / "legacy" / "init.d-posix" / "airframes" /
+          f"{MODERN_AUTOSTART}_{file_stem(v.name)}"] = legacy_airframe_text(
+        v, src, a, name8, layout, cmd, sitl=True)
+    return files
+
+
+def _modern_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path,
+                  cmd: str) -> dict[Path, str]:
+    """The modern (control allocation) airframes, hardware and SITL, and the ``.params``."""
+    stem = file_stem(v.name)
+    mc = modern_config(v, a)
+    hw = out / "airframes" / "init.d" / "airframes" / f"{MODERN_AUTOSTART}_{stem}_tiltquad"
+    sitl = out / "airframes" / "init.d-posix" / "airframes" / f"{MODERN_AUTOSTART}_{stem}"
+    return {hw: modern_airframe_text(v, src, mc, cmd, sitl=False),
+            sitl: modern_airframe_text(v, src, mc, cmd, sitl=True),
+            out / "airframes" / f"{stem}.params": params_text(v, src, mc, cmd)}
