@@ -127,6 +127,8 @@ def test_export_to_mcap_round_trip(tmp_path, shared_dir, ulog, capsys):
 
 
 def test_export_to_csv(tmp_path, shared_dir, ulog):
+    """CSV and MCAP exports share one time origin: this log's vehicle_status has a sample
+    0.22 s before the log's start, so both count from that sample."""
     log, _ = ulog
     src = shared_dir / "data" / "logs" / NEW
     out = tmp_path / "csv"
@@ -135,9 +137,19 @@ def test_export_to_csv(tmp_path, shared_dir, ulog):
     assert rows[0].startswith("t_s,out1 [us]")
     assert len(rows) - 1 == len(log.signals["outputs"])
     t, first = rows[1].split(",")[:2]
-    assert float(t) == log.signals["outputs"].t[0]
+    earliest = min(float(s.t[0]) for s in log.signals.values() if len(s))
+    assert earliest == pytest.approx(-0.22)
+    assert float(t) == pytest.approx(log.signals["outputs"].t[0] - earliest, abs=1e-9)
     assert float(first) == log.signals["outputs"].values[0, 0]
     assert np.isfinite(float(rows[-1].split(",")[1]))
+    mcap = tmp_path / "x.mcap"
+    assert main(["log", "export", str(src), "--to", "mcap", "--out", str(mcap)]) == 0
+    with open(mcap, "rb") as f:
+        first_ns = next(m.log_time for _, c, m in make_reader(f).iter_messages()
+                        if c.topic == "/log/outputs")
+    assert first_ns / 1e9 == pytest.approx(float(t), abs=1e-9)
+    armed = (out / "armed.csv").read_text().splitlines()[1].split(",")[0]
+    assert float(armed) == 0.0                   # the earliest sample is the origin
 
 
 def test_estimation_error_and_lockstep_of_a_bridge_style_recording(tmp_path):

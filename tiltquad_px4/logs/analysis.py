@@ -37,9 +37,9 @@ from tiltquad_px4.logs.results import (
 )
 from tiltquad_px4.sim import metrics as mt
 
-__all__ = ["AXES", "LAG_MIN_CORRELATION", "NAV_STATES", "POSITION_ALIGN_S", "RATE_AXES",
-           "SATURATION_TOL_US", "STEP_MIN_DEG", "Analysis", "analyse", "analysis_window",
-           "output_limits", "segmentation"]
+__all__ = ["AXES", "LAG_MIN_CORRELATION", "NAV_STATES", "POSITION_ALIGN_S", "PWM_SIM_LIMITS_US",
+           "RATE_AXES", "SATURATION_TOL_US", "STEP_MIN_DEG", "UNUSED_SPAN_US", "Analysis",
+           "analyse", "analysis_window", "mode_name", "output_limits", "segmentation"]
 
 AXES = ("roll", "pitch", "yaw")
 RATE_AXES = ("p", "q", "r")
@@ -91,7 +91,7 @@ def _zoh(t_src: np.ndarray, x_src: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
     return out
 
 
-def _mode_name(log: FlightLog, value: float) -> str:
+def mode_name(log: FlightLog, value: float) -> str:
     """A flight mode's name: the log's own, else PX4's nav_state names (ULog)."""
     name = log.mode_names.get(float(value)) if log.mode_names else None
     if name is None:
@@ -112,33 +112,54 @@ def segmentation(log: FlightLog) -> Segments:
                 continue
             if modes:
                 modes[-1].end_s = float(ns.t[i])
-            modes.append(ModeSegment(_mode_name(log, vals[i]), float(ns.t[i]), float(t_end)))
+            modes.append(ModeSegment(mode_name(log, vals[i]), float(ns.t[i]), float(t_end)))
     return Segments(armed=_intervals(log.signals.get("armed"), t_end),
                     in_air=_intervals(log.signals.get("in_air"), t_end), modes=modes)
 
 
 def analysis_window(log: FlightLog, seg: Segments) -> AnalysisWindow:
-    """The armed intervals (or the whole log), cut where good data ends."""
+    """The armed intervals (or the whole log), within the log's own span from 0 to its
+    duration (a topic's stray sample before the log's start or after its end does not stretch
+    it), cut where good data ends and with the unreadable regions of a damaged file left out.
+    """
+    t_end = float(log.duration_s)
     if "armed" in log.signals and seg.armed:
-        win = list(seg.armed)
+        win = [(max(a, 0.0), min(b, t_end)) for a, b in seg.armed]
         kind = "armed"
     else:
-        start = min((float(s.t[0]) for s in log.signals.values() if len(s)), default=0.0)
-        win = [(min(start, 0.0), float(log.duration_s))]
+        win = [(0.0, t_end)]
         kind = "all" if "armed" not in log.signals else "all (never armed)"
     g = log.integrity.good_until_s
     if math.isfinite(g):
         win = [(a, min(b, g)) for a, b in win if a < g]
-    return AnalysisWindow(kind, win)
+    for gap_a, gap_b in log.integrity.gaps:
+        win = [piece for a, b in win for piece in ((a, min(b, gap_a)), (max(a, gap_b), b))]
+    return AnalysisWindow(kind, [(a, b) for a, b in win if b > a])
 
 
 #: radians to degrees
 DEG = 180.0 / math.pi
 
 
+def _transients(steps: list[StepResult], axis: str) -> list[tuple[float, float]]:
+    """Settling intervals after the steps of one axis: from each step to its settling time,
+    or to the end of its window when it never settles."""
+    out = []
+    for st in steps:
+        if st.signal != axis or st.t_step_s is None:
+            continue
+        settle = st.settling_time_s
+        end = st.t_step_s + settle if settle is not None and math.isfinite(settle) \
+            else st.window_end_s
+        out.append((st.t_step_s, end))
+    return out
+
+
 def _tracking(log: FlightLog, est: str, sp: str, axes: tuple[str, ...], window: AnalysisWindow,
-              series: dict[str, Any], key: str, unit: str) -> dict[str, AxisTracking]:
-    """Tracking of ``est`` against ``sp`` per axis, in degrees (or deg/s)."""
+              series: dict[str, Any], key: str, unit: str,
+              steps: list[StepResult] | None = None) -> dict[str, AxisTracking]:
+    """Tracking of ``est`` against ``sp`` per axis, in degrees (or deg/s); with ``steps``
+    also the RMSE outside the settling time after each step of that axis."""
     out: dict[str, AxisTracking] = {}
     e, s = log.signals[est], log.signals[sp]
     t = e.t
@@ -154,8 +175,14 @@ def _tracking(log: FlightLog, est: str, sp: str, axes: tuple[str, ...], window: 
         angle = name == "yaw" and key == "attitude"
         m = mt.tracking_metrics(t[ok], ref[ok], meas[ok], angle=angle, max_lag_s=1.0,
                                 min_correlation=LAG_MIN_CORRELATION)
-        out[name] = AxisTracking(unit, m.rmse * DEG, m.max_abs * DEG, m.mean_abs * DEG,
-                                 None if math.isnan(m.lag_s) else m.lag_s, m.n)
+        res = AxisTracking(unit, m.rmse * DEG, m.max_abs * DEG, m.mean_abs * DEG,
+                           None if math.isnan(m.lag_s) else m.lag_s, m.n)
+        if steps is not None:
+            settled = ok & ~_mask(t, _transients(steps, name))
+            err = mt.tracking_error(ref[settled], meas[settled], angle=angle)
+            res.rmse_settled = mt.error_stats(err).rmse * DEG if settled.sum() >= 3 else None
+            res.samples_settled = int(settled.sum())
+        out[name] = res
     return out
 
 
@@ -172,6 +199,15 @@ def _detect_steps(s: Signal, window: AnalysisWindow) -> list[tuple[str, mt.Step]
                                 angle=ax == "yaw")
         found.extend((ax, st) for st in steps)
     return found
+
+
+def _end_error(e: Signal, ax: str, final: float, t_end: float) -> float | None:
+    """Reference minus estimate at the last sample of a step's window, deg."""
+    k = int(np.searchsorted(e.t, t_end, side="right")) - 1
+    if k < 0 or not math.isfinite(e.column(ax)[k]):
+        return None
+    err = mt.tracking_error(np.array([final]), e.column(ax)[k:k + 1], angle=ax == "yaw")
+    return float(err[0]) * DEG
 
 
 def _steps(log: FlightLog, window: AnalysisWindow) -> list[StepResult]:
@@ -192,80 +228,109 @@ def _steps(log: FlightLog, window: AnalysisWindow) -> list[StepResult]:
         for k in ("initial", "reference", "steady_state_error"):
             if d[k] is not None:
                 d[k] = float(d[k]) * DEG
-        out.append(StepResult(**d, unit="deg", window_end_s=t_end))
+        out.append(StepResult(**d, unit="deg", window_end_s=t_end,
+                              end_error=_end_error(e, ax, st.final, t_end)))
     out.sort(key=lambda d: d.t_step_s)
     return out
 
 
+#: PX4's SITL output module pwm_out_sim: its fixed range and disarmed value, us
+#: (src/modules/simulation/pwm_out_sim/PWMSim.hpp, PWM_SIM_PWM_MIN/MAX/DISARMED_MAGIC)
+PWM_SIM_LIMITS_US = (1000.0, 2000.0, 900.0)
+
+
+def _param(p: dict[str, Any], *names: str) -> float | None:
+    """The first of the named parameters that is set (PX4 marks "unset" with -1 or 0)."""
+    for n in names:
+        v = p.get(n)
+        if v is not None and not isinstance(v, str) and float(v) > 0:
+            return float(v)
+    return None
+
+
 def output_limits(log: FlightLog, instance: int, channel: int) -> tuple[float, float, str]:
-    """Lower and upper PWM limit of an output channel and where they come from."""
+    """Lower and upper PWM limit of an output channel and where they come from.
+
+    In this order: the limits a log exported by this package carries; the log's parameters
+    (PX4 ``PWM_MAIN_MINn``/``MAXn`` of instance 0, ``PWM_AUX_*`` of instance 1, then the
+    all-channel ``PWM_MAIN_MIN``/``PWM_MIN``; ArduPilot ``SERVOn_MIN``/``MAX``); a PX4 SITL
+    log's pwm_out_sim range (``PWM_SIM_LIMITS_US``); the model's own limits for our
+    recordings; else 1000-2000 us.
+    """
+    k = next((o.index for o in log.outputs
+              if o.instance == instance and o.channel == channel), None)
+    if k is not None and k in log.output_limits:
+        return log.output_limits[k]
     p = log.parameters
-
-    def get(*names: str) -> float | None:
-        for n in names:
-            v = p.get(n)
-            if v is not None and float(v) > 0:
-                return float(v)
-        return None
-
-    if log.format == "mcap":
-        try:
-            from tiltquad_px4.model.vehicle import load_vehicle
-
-            v = load_vehicle("aliv3")
-            idx = channel - 1
-            if idx < v.n_motors:
-                mot = v.rotors[idx].motor
-                return float(mot.pwm_min), float(mot.pwm_max), "vehicle aliv3 motor limits"
-            sv = v.servos[idx - v.n_motors]
-            return float(sv.pwm_min), float(sv.pwm_max), "vehicle aliv3 servo limits"
-        except Exception:  # model not available or channel out of range
-            return 1000.0, 2000.0, "default 1000-2000 us"
     if log.format == "tlog":
-        lo, hi = get(f"SERVO{channel}_MIN"), get(f"SERVO{channel}_MAX")
+        lo, hi = _param(p, f"SERVO{channel}_MIN"), _param(p, f"SERVO{channel}_MAX")
         if lo is None:
-            lo, hi = get("PWM_MIN", f"PWM_MAIN_MIN{channel}"), get("PWM_MAX",
-                                                                  f"PWM_MAIN_MAX{channel}")
+            lo = _param(p, "PWM_MIN", f"PWM_MAIN_MIN{channel}")
+            hi = _param(p, "PWM_MAX", f"PWM_MAIN_MAX{channel}")
         src = f"SERVO{channel}_MIN/MAX" if f"SERVO{channel}_MIN" in p else "parameters"
     else:
         grp = "MAIN" if instance == 0 else "AUX"
-        lo = get(f"PWM_{grp}_MIN{channel}", f"PWM_{grp}_MIN", "PWM_MIN")
-        hi = get(f"PWM_{grp}_MAX{channel}", f"PWM_{grp}_MAX", "PWM_MAX")
+        lo = _param(p, f"PWM_{grp}_MIN{channel}", f"PWM_{grp}_MIN", "PWM_MIN")
+        hi = _param(p, f"PWM_{grp}_MAX{channel}", f"PWM_{grp}_MAX", "PWM_MAX")
         src = f"PWM_{grp}_MIN/MAX parameters"
-    if lo is None or hi is None or hi <= lo:
+    if lo is not None and hi is not None and hi > lo:
+        return lo, hi, src
+    if log.format == "ulog" and "SITL" in log.software:
+        return PWM_SIM_LIMITS_US[0], PWM_SIM_LIMITS_US[1], "PX4 SITL pwm_out_sim range"
+    if log.format == "mcap":
+        return _model_limits(channel)
+    return 1000.0, 2000.0, "default 1000-2000 us"
+
+
+def _model_limits(channel: int) -> tuple[float, float, str]:
+    """Limits of the model vehicle's motor or servo on a 1-based output channel."""
+    try:
+        from tiltquad_px4.model.vehicle import load_vehicle
+
+        v = load_vehicle("aliv3")
+        idx = channel - 1
+        if idx < v.n_motors:
+            mot = v.rotors[idx].motor
+            return float(mot.pwm_min), float(mot.pwm_max), "vehicle aliv3 motor limits"
+        sv = v.servos[idx - v.n_motors]
+        return float(sv.pwm_min), float(sv.pwm_max), "vehicle aliv3 servo limits"
+    except Exception:  # model not available or channel out of range
         return 1000.0, 2000.0, "default 1000-2000 us"
-    return lo, hi, src
 
 
-
-
-def _actuator_stats(log: FlightLog, ch: OutputChannel, v: np.ndarray,
+def _actuator_stats(log: FlightLog, ch: OutputChannel, v: np.ndarray, sat: np.ndarray,
                     kind: str) -> ActuatorStats:
-    """Statistics of one output's finite samples ``v`` against its limits."""
+    """Statistics of one output's finite samples ``v`` over the window and its saturation
+    over the finite samples ``sat`` in the air."""
     lo, hi, src = output_limits(log, ch.instance, ch.channel)
-    if v.size == 0:
-        stats: tuple[float | None, ...] = (None,) * 7
-    else:
-        low = float(np.mean(v <= lo + SATURATION_TOL_US))
-        up = float(np.mean(v >= hi - SATURATION_TOL_US))
-        stats = (float(v.min()), float(v.mean()), float(v.max()), float(v.std()), low + up,
-                 low, up)
-    return ActuatorStats(ch.index, ch.name, ch.instance, ch.channel, *stats,
+    stats: tuple[float | None, ...] = (None,) * 4 if v.size == 0 else (
+        float(v.min()), float(v.mean()), float(v.max()), float(v.std()))
+    fractions: tuple[float | None, ...] = (None,) * 3
+    if sat.size:
+        low = float(np.mean(sat <= lo + SATURATION_TOL_US))
+        up = float(np.mean(sat >= hi - SATURATION_TOL_US))
+        fractions = (low + up, low, up)
+    return ActuatorStats(ch.index, ch.name, ch.instance, ch.channel, *stats, *fractions,
                          samples=int(v.size), limits_us=(lo, hi), limits_source=src,
-                         window=kind)
+                         window=kind, saturation_samples=int(sat.size))
 
 
-def _actuators(log: FlightLog, window: AnalysisWindow,
+def _actuators(log: FlightLog, window: AnalysisWindow, in_air: list[tuple[float, float]],
                series: dict[str, Any]) -> list[ActuatorStats]:
+    """Output statistics over the window; saturation over the time in the air within it
+    (the whole window when the log has no landed/in-air state)."""
     if not log.has("outputs"):
         return []
     o = log.signals["outputs"]
     inside = _mask(o.t, window.intervals)
+    flying = inside & _mask(o.t, in_air) if log.has("in_air") else inside
     series["outputs"] = {"t": o.t, "v": o.values, "names": o.columns}
     out = []
     for ch in log.outputs:
-        v = o.values[inside, ch.index]
-        out.append(_actuator_stats(log, ch, v[np.isfinite(v)], window.kind))
+        v = o.values[:, ch.index]
+        w, f = v[inside], v[flying]
+        out.append(_actuator_stats(log, ch, w[np.isfinite(w)], f[np.isfinite(f)],
+                                   window.kind))
     return out
 
 
@@ -324,6 +389,34 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(np.dot(a, b) / den) if den > 0 else None
 
 
+#: an output whose samples in the air span at most this is "unused" (did not move), us
+UNUSED_SPAN_US = 4.0
+
+
+def _residual(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``x`` less its least-squares fit ``a z + b`` (NaN where either is not finite)."""
+    ok = np.isfinite(x) & np.isfinite(z)
+    out = np.full(x.shape, np.nan)
+    if ok.sum() < 5:
+        return out
+    basis = np.column_stack([z[ok], np.ones(int(ok.sum()))])
+    coef, *_ = np.linalg.lstsq(basis, x[ok], rcond=None)
+    out[ok] = x[ok] - basis @ coef
+    return out
+
+
+def _axis_correlations(v: np.ndarray, cmds: dict[str, np.ndarray],
+                       thrust: np.ndarray | None) -> dict[str, float | None]:
+    """Correlation of one output with each axis command, the thrust command's share taken out
+    of both first (partial correlation): the motors all follow the thrust, which hides the
+    share of roll and pitch they carry."""
+    if thrust is None:
+        return {k: _pearson(v, c) for k, c in cmds.items()}
+    vr = _residual(v, thrust)
+    return {k: _pearson(v, c) if k == "thrust_sp" else _pearson(vr, _residual(c, thrust))
+            for k, c in cmds.items()}
+
+
 def _carriers(corr: dict[str, dict[str, float | None]],
               cmds: dict[str, Any]) -> dict[str, list[AxisCarrier]]:
     """Per axis, the outputs correlating at least 0.5 with its command (torque setpoint,
@@ -342,8 +435,12 @@ def _carriers(corr: dict[str, dict[str, float | None]],
     return carriers
 
 
-def _correlations(log: FlightLog, window: AnalysisWindow) -> Correlations:
-    """Correlation of each output with each command; the actuators carrying each axis."""
+def _correlations(log: FlightLog, window: AnalysisWindow,
+                  in_air: list[tuple[float, float]]) -> Correlations:
+    """Correlation of each output with each command over the window; the actuators carrying
+    each axis by their motion in the air (thrust's share removed, see
+    :func:`_axis_correlations`), leaving out the outputs that did not move there
+    (``unused``: span of at most ``UNUSED_SPAN_US``)."""
     if not log.has("outputs"):
         return Correlations()
     cmds = _commands(log)
@@ -351,13 +448,27 @@ def _correlations(log: FlightLog, window: AnalysisWindow) -> Correlations:
         return Correlations()
     o = log.signals["outputs"]
     inside = _mask(o.t, window.intervals)
-    t = o.t[inside]
+    flying = inside & _mask(o.t, in_air) if log.has("in_air") else inside
+    t, tf = o.t[inside], o.t[flying]
+
+    def on(tt: np.ndarray) -> dict[str, np.ndarray]:
+        return {k: np.interp(tt, tc, xc, left=np.nan, right=np.nan)
+                for k, (tc, xc) in cmds.items()}
+
+    c_win, c_air = on(t), on(tf)
+    thrust = c_air.get("thrust_sp")
     corr: dict[str, dict[str, float | None]] = {}
+    moving: dict[str, dict[str, float | None]] = {}
+    unused: list[str] = []
     for ch in log.outputs:
-        v = o.values[inside, ch.index]
-        corr[ch.name] = {k: _pearson(v, np.interp(t, tc, xc, left=np.nan, right=np.nan))
-                         for k, (tc, xc) in cmds.items()}
-    return Correlations(corr, _carriers(corr, cmds))
+        corr[ch.name] = {k: _pearson(o.values[inside, ch.index], c) for k, c in c_win.items()}
+        v = o.values[flying, ch.index]
+        fin = v[np.isfinite(v)]
+        if fin.size and float(fin.max() - fin.min()) <= UNUSED_SPAN_US:
+            unused.append(ch.name)
+            continue
+        moving[ch.name] = _axis_correlations(v, c_air, thrust)
+    return Correlations(corr, _carriers(moving, cmds), unused, moving)
 
 
 def _sensor_spectrum(s: Signal, window: AnalysisWindow, unit: str,
@@ -414,10 +525,11 @@ def _needs(what: str, log: FlightLog, *names: str) -> str:
 
 
 def _tracking_sections(an: Analysis, log: FlightLog) -> None:
-    """Attitude and rate tracking, or what they miss."""
+    """Attitude and rate tracking (the attitude's also without the settling after the
+    steps of ``an.steps``), or what they miss."""
     if log.has("attitude", "attitude_setpoint"):
         an.attitude = _tracking(log, "attitude", "attitude_setpoint", AXES, an.window,
-                                an.series, "attitude", "deg")
+                                an.series, "attitude", "deg", an.steps)
     else:
         an.missing.append(_needs("attitude tracking", log, "attitude", "attitude_setpoint"))
     if log.has("rates", "rates_setpoint"):
@@ -434,14 +546,14 @@ def analyse(log: FlightLog) -> Analysis:
                   vehicle_type=log.vehicle_type, airframe=log.airframe,
                   duration_s=float(log.duration_s), integrity=log.integrity, segments=seg,
                   window=analysis_window(log, seg))
-    _tracking_sections(an, log)
     an.steps = _steps(log, an.window)
-    an.actuators = _actuators(log, an.window, an.series)
+    _tracking_sections(an, log)
+    an.actuators = _actuators(log, an.window, seg.in_air, an.series)
     if not an.actuators:
         an.missing.append("actuator outputs (actuator_outputs / SERVO_OUTPUT_RAW / "
                           "/actuators/pwm)")
     an.imbalance = _imbalance(an.actuators, _motor_pairs(log)) if an.actuators else []
-    an.correlations = _correlations(log, an.window)
+    an.correlations = _correlations(log, an.window, seg.in_air)
     an.vibration = _spectrum(log, an.window, an.series)
     if not an.vibration:
         an.missing.append("vibration spectrum: no gyro/accelerometer data")

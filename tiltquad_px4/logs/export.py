@@ -6,7 +6,15 @@ MCAP export writes
   regrouped, ``q[0..3]`` -> ``q``), tlog messages as ``/mavlink/<TYPE>``;
 * every signal of the flight-log model as ``/log/<signal>`` (one field per column, units in
   the schema), with the log's description in an MCAP metadata record, so that
-  ``log report`` on the exported file gives the same metrics as on the original.
+  ``log report`` on the exported file gives the same metrics as on the original (the
+  description carries the log's own output limits and flight-mode names).
+
+CSV export writes one file per signal, ``t_s`` then the columns.
+
+Time origin, the same in both: exported time = the log's time (s from its start, as in the
+reports) minus ``time_offset(log)``, the earliest sample's time when a topic has samples
+before the log's start, else 0 (MCAP times are unsigned). The offset is recorded in the MCAP
+metadata (``time_offset_s``) and added back when the export is read.
 """
 
 from __future__ import annotations
@@ -112,7 +120,25 @@ class _McapOut:
         self._f.close()
 
 
+def _mode_names(log: FlightLog) -> dict[str, str]:
+    """Every flight-mode number in the log with its name, as the analysis names it."""
+    from tiltquad_px4.logs.analysis import mode_name
+
+    ns = log.signals.get("nav_state")
+    values = sorted(set(ns.values.ravel().tolist())) if ns is not None else []
+    return {repr(float(v)): mode_name(log, v) for v in values if math.isfinite(v)}
+
+
+def _output_limits(log: FlightLog) -> list[list[Any]]:
+    """``[index, lower us, upper us, source]`` of every output, as the analysis finds them."""
+    from tiltquad_px4.logs.analysis import output_limits
+
+    return [[o.index, *output_limits(log, o.instance, o.channel)] for o in log.outputs]
+
+
 def _log_metadata(log: FlightLog) -> dict[str, str]:
+    """The log's description: what the ``/log/*`` channels need to be analysed as the
+    original is (its own output limits and mode names included)."""
     return {
         "source_file": str(log.path), "source_format": log.format, "software": log.software,
         "vehicle_type": log.vehicle_type, "airframe": log.airframe,
@@ -120,12 +146,9 @@ def _log_metadata(log: FlightLog) -> dict[str, str]:
         "outputs": json.dumps([[o.index, o.name, o.instance, o.channel] for o in log.outputs]),
         "parameters": json.dumps(log.parameters, default=_json_default),
         "messages": json.dumps(log.messages[:2000]),
-        "integrity": json.dumps({"truncated": log.integrity.truncated,
-                                 "corrupt": log.integrity.corrupt,
-                                 "good_until_s": None if math.isnan(log.integrity.good_until_s)
-                                 else log.integrity.good_until_s,
-                                 "notes": log.integrity.notes}),
-        "mode_names": json.dumps({repr(k): v for k, v in log.mode_names.items()}),
+        "integrity": json.dumps(log.integrity.to_dict()),
+        "mode_names": json.dumps(_mode_names(log)),
+        "output_limits": json.dumps(_output_limits(log)),
     }
 
 
@@ -223,19 +246,21 @@ def export_mcap(log: FlightLog, path: Path) -> int:
 
 
 def export_csv(log: FlightLog, folder: Path) -> list[Path]:
-    """One CSV per signal (``t_s`` then the columns with units in the header)."""
+    """One CSV per signal (``t_s`` then the columns with units in the header), times from
+    the origin the MCAP export uses (see the module docstring)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{folder}: cannot create the CSV folder: {exc.strerror or exc}") from exc
     written = []
+    offset = time_offset(log)
     for name, sig in log.signals.items():
         p = folder / f"{name}.csv"
         vals = sig.values.reshape(len(sig), -1)
         with open(p, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["t_s", *[f"{c} [{sig.unit}]" if sig.unit else c for c in sig.columns]])
-            for ti, row in zip(sig.t.tolist(), vals.tolist(), strict=True):
+            for ti, row in zip((sig.t - offset).tolist(), vals.tolist(), strict=True):
                 w.writerow([repr(ti), *["" if x != x else repr(x) for x in row]])
         written.append(p)
     return written

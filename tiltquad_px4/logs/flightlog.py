@@ -123,12 +123,16 @@ class Integrity:
         Time up to which data is trustworthy (NaN when the whole log is good).
     notes : list of str
         Human-readable findings, most important first.
+    gaps : list of (float, float)
+        Unreadable regions of a damaged file between readable data, s (from the last sample
+        before to the first sample after); the analyses leave them out.
     """
 
     truncated: bool = False
     corrupt: bool = False
     good_until_s: float = math.nan
     notes: list[str] = field(default_factory=list)
+    gaps: list[tuple[float, float]] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -147,10 +151,11 @@ class Integrity:
 
     def to_dict(self) -> dict[str, object]:
         """``ok``, ``truncated``, ``corrupt``, ``good_until_s`` (None when the whole log is
-        good) and ``notes``, as in ``metrics.json`` and ``log info --json``."""
+        good), ``notes`` and ``gaps``, as in ``metrics.json`` and ``log info --json``."""
         return {"ok": self.ok, "truncated": self.truncated, "corrupt": self.corrupt,
                 "good_until_s": None if math.isnan(self.good_until_s)
-                else float(self.good_until_s), "notes": list(self.notes)}
+                else float(self.good_until_s), "notes": list(self.notes),
+                "gaps": [[float(a), float(b)] for a, b in self.gaps]}
 
 
 @dataclass
@@ -187,6 +192,9 @@ class FlightLog:
     integrity : Integrity
     mode_names : dict
         Flight-mode number (``nav_state`` value) -> name.
+    output_limits : dict
+        Output index -> (lower us, upper us, where they come from), when the file states
+        them (a log exported by this package); else they follow from the parameters.
     """
 
     path: Path
@@ -204,6 +212,7 @@ class FlightLog:
     topics: list[TopicInfo] = field(default_factory=list)
     integrity: Integrity = field(default_factory=Integrity)
     mode_names: dict[float, str] = field(default_factory=dict)
+    output_limits: dict[int, tuple[float, float, str]] = field(default_factory=dict)
 
     def has(self, *names: str) -> bool:
         """True when every named signal is present and non-empty."""

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from tiltquad_px4.logs.flightlog import Integrity, TopicInfo
 
-__all__ = ["ULOG_MAGIC", "UlogScan", "check_times", "scan_ulog", "topic_inventory"]
+__all__ = ["RESYNC_MESSAGES", "ULOG_MAGIC", "UlogScan", "check_times", "scan_ulog",
+           "topic_inventory"]
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 #: ULog message types (ULog file format spec)
@@ -39,6 +40,9 @@ class UlogScan:
         msg_id and timestamp (us) of every data message, in file order.
     header_timestamp : int
         Timestamp in the file header (us).
+    damaged : list of (int, int, int, str)
+        Damaged regions the walk stepped over: first bad byte, byte where valid messages
+        resume, index (in ``data_ids``) of the first data message after it, and why.
     """
 
     file_size: int
@@ -48,49 +52,91 @@ class UlogScan:
     data_ids: np.ndarray
     data_times: np.ndarray
     header_timestamp: int
+    damaged: list[tuple[int, int, int, str]] = field(default_factory=list)
 
 
-def scan_ulog(buf: bytes) -> UlogScan:
-    """Walk the ``[uint16 size][uint8 type][payload]`` framing of a ULog file in memory."""
+#: consecutive valid messages that make a resumption point after a damaged region
+RESYNC_MESSAGES = 8
+
+
+def _chain_ok(buf: bytes, pos: int, subs: dict[int, tuple[str, int]]) -> bool:
+    """True when ``RESYNC_MESSAGES`` valid messages follow one another from ``pos`` (data
+    messages of subscribed topics, other types as the spec lists them)."""
     n = len(buf)
-    header_ts = struct.unpack_from("<Q", buf, 8)[0] if n >= 16 else 0
-    pos = 16
+    for _ in range(RESYNC_MESSAGES):
+        if pos + 3 > n:
+            return pos == n
+        size, typ = struct.unpack_from("<HB", buf, pos)
+        if typ not in _ULOG_TYPES or size == 0 or pos + 3 + size > n:
+            return False
+        if typ == 68 and (size < 10 or (buf[pos + 3] | (buf[pos + 4] << 8)) not in subs):
+            return False
+        pos += 3 + size
+    return True
+
+
+def _resync(buf: bytes, pos: int, subs: dict[int, tuple[str, int]]) -> int | None:
+    """The first offset after ``pos`` where readable messages resume, None when none do."""
+    for q in range(pos + 1, len(buf) - 3):
+        if buf[q + 2] in _ULOG_TYPES and _chain_ok(buf, q, subs):
+            return q
+    return None
+
+
+def _walk(buf: bytes, pos: int, subs: dict[int, tuple[str, int]],
+          positions: list[int]) -> tuple[int, str]:
+    """Walk valid messages from ``pos``; returns where the walk stopped and why (``""`` at
+    the exact end of the file). Data message offsets go to ``positions``, subscriptions to
+    ``subs``."""
+    n = len(buf)
     unpack = struct.Struct("<HB").unpack_from
     types = _ULOG_TYPES
-    positions: list[int] = []
-    subs: dict[int, tuple[str, int]] = {}
-    reason = ""
     append = positions.append
     while True:
         if pos + 3 > n:
-            if pos != n:
-                reason = f"file ends inside a message header at byte {pos}"
-            break
+            return pos, ("" if pos == n else f"file ends inside a message header at byte {pos}")
         size, typ = unpack(buf, pos)
         if typ not in types or size == 0:
-            reason = f"invalid message (type {typ}, size {size}) at byte {pos}"
-            break
+            return pos, f"invalid message (type {typ}, size {size}) at byte {pos}"
         end = pos + 3 + size
         if end > n:
-            reason = f"file ends inside a message at byte {pos} ({end - n} bytes missing)"
-            break
+            return pos, f"file ends inside a message at byte {pos} ({end - n} bytes missing)"
         if typ == 68:  # 'D'
             append(pos)
         elif typ == 65:  # 'A': multi_id u8, msg_id u16, name
-            multi_id = buf[pos + 3]
-            msg_id = buf[pos + 4] | (buf[pos + 5] << 8)
-            subs[msg_id] = (buf[pos + 6:end].decode("utf-8", "replace"), multi_id)
+            subs[buf[pos + 4] | (buf[pos + 5] << 8)] = (
+                buf[pos + 6:end].decode("utf-8", "replace"), buf[pos + 3])
         pos = end
+
+
+def scan_ulog(buf: bytes) -> UlogScan:
+    """Walk the ``[uint16 size][uint8 type][payload]`` framing of a ULog file in memory; past
+    an invalid message the walk resumes where ``RESYNC_MESSAGES`` valid messages follow one
+    another (the damaged regions are listed in ``damaged``)."""
+    header_ts = struct.unpack_from("<Q", buf, 8)[0] if len(buf) >= 16 else 0
+    positions: list[int] = []
+    subs: dict[int, tuple[str, int]] = {}
+    damaged: list[tuple[int, int, int, str]] = []
+    pos, reason = _walk(buf, 16, subs, positions)
+    while reason.startswith("invalid"):
+        resume = _resync(buf, pos, subs)
+        if resume is None:
+            break
+        damaged.append((pos, resume, len(positions), reason))
+        pos, reason = _walk(buf, resume, subs, positions)
     arr = np.frombuffer(buf, dtype=np.uint8)
     p = np.asarray(positions, dtype=np.int64)
     sizes = arr[p].astype(np.int64) | (arr[p + 1].astype(np.int64) << 8)
     ok = sizes >= 10
+    # index of the first data message after each damaged region, among the kept ones
+    kept_before = np.concatenate([[0], np.cumsum(ok)])
+    damaged = [(a, b, int(kept_before[k]), r) for a, b, k, r in damaged]
     p = p[ok]
     ids = arr[p + 3].astype(np.int64) | (arr[p + 4].astype(np.int64) << 8)
     idx = (p + 5)[:, None] + np.arange(8)
     times = arr[idx].copy().view("<u8").ravel().astype(np.int64) if p.size else np.zeros(
         0, np.int64)
-    return UlogScan(n, pos if not reason else pos, reason, subs, ids, times, header_ts)
+    return UlogScan(len(buf), pos, reason, subs, ids, times, header_ts, damaged)
 
 
 def topic_inventory(scan: UlogScan, t0_us: int) -> list[TopicInfo]:

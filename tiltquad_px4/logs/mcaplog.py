@@ -77,12 +77,21 @@ def _describe(log: FlightLog, rec: Recording, ours: bool) -> None:
             (", ".join(encodings) if encodings else "none") + ")"
 
 
+def _last_message_s(rec: Recording) -> float:
+    """Log time of the last message read, s: of the decoded channels, else of the inventory
+    (a foreign MCAP whose encodings are not decoded still counts its messages)."""
+    if math.isfinite(rec.end_time_s):
+        return rec.end_time_s
+    return max(v[2] for v in rec.inventory.values()) / 1e9
+
+
 def _check_integrity(log: FlightLog, rec: Recording, origin: float) -> None:
     """The reader's problems: unfinished file (truncated), damaged chunk (corrupt), notes."""
     for p in rec.problems:
         if "not closed" in p:
-            log.integrity.flag(f"{p}; good data ends at {rec.end_time_s - origin:.3f} s",
-                               t_s=rec.end_time_s - origin, truncated=True)
+            t_good = _last_message_s(rec) - origin
+            log.integrity.flag(f"{p}; good data ends at {t_good:.3f} s", t_s=t_good,
+                               truncated=True)
         elif "damaged" in p:
             log.integrity.flag(p, corrupt=True)
         else:
@@ -209,9 +218,14 @@ def _from_export(rec: Recording, log: FlightLog) -> FlightLog:
     log.integrity.corrupt = bool(integ.get("corrupt"))
     if integ.get("good_until_s") is not None:
         log.integrity.good_until_s = float(integ["good_until_s"])
+    log.integrity.gaps = [(float(a), float(b)) for a, b in integ.get("gaps", [])]
+    log.output_limits = {int(k): (float(lo), float(hi), str(src))
+                         for k, lo, hi, src in json.loads(meta.get("output_limits", "[]"))}
     for p in rec.problems:
         if "not closed" in p:
-            log.integrity.flag(p, t_s=rec.end_time_s + offset, truncated=True)
+            t_good = _last_message_s(rec) + offset
+            log.integrity.flag(f"{p}; good data ends at {t_good:.3f} s", t_s=t_good,
+                               truncated=True)
     log.topics = _topic_infos(rec.inventory, offset)
     for topic, d in rec.items():
         if not topic.startswith(LOG_PREFIX):

@@ -102,7 +102,12 @@ class AnalysisWindow:
 class AxisTracking:
     """Tracking of one axis: error statistics in ``unit`` (``"deg"`` or ``"deg_s"``), the lag
     of the estimate behind the setpoint (s; None when they do not correlate) and the number
-    of samples compared. None everywhere when fewer than 3 samples could be compared."""
+    of samples compared. None everywhere when fewer than 3 samples could be compared.
+
+    ``rmse_settled`` leaves out the settling time after each setpoint step of the axis (from
+    the step to its settling time, or to the end of its window when it never settles), so
+    that a few large jumps do not dominate it; ``samples_settled`` counts what it compares.
+    Both are None where steps are not detected (rate tracking)."""
 
     unit: str
     rmse: float | None
@@ -110,18 +115,25 @@ class AxisTracking:
     mean_abs_error: float | None
     lag_s: float | None
     samples: int
+    rmse_settled: float | None = None
+    samples_settled: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         u = self.unit
-        return {f"rmse_{u}": self.rmse, f"max_abs_error_{u}": self.max_abs_error,
-                f"mean_abs_error_{u}": self.mean_abs_error, "lag_s": self.lag_s,
-                "samples": self.samples}
+        d = {f"rmse_{u}": self.rmse, f"max_abs_error_{u}": self.max_abs_error,
+             f"mean_abs_error_{u}": self.mean_abs_error, "lag_s": self.lag_s,
+             "samples": self.samples}
+        if self.samples_settled is not None:
+            d[f"rmse_settled_{u}"] = self.rmse_settled
+            d["samples_settled"] = self.samples_settled
+        return d
 
 
 @dataclass
 class StepResult(_Fields):
     """The response to one step of the attitude setpoint (angles in ``unit``); see
-    :func:`tiltquad_px4.sim.metrics.step_response`."""
+    :func:`tiltquad_px4.sim.metrics.step_response`. ``end_error`` is the reference minus the
+    estimate at the last sample of the step's window (``window_end_s``)."""
 
     signal: str
     t_step_s: float | None
@@ -134,12 +146,18 @@ class StepResult(_Fields):
     peak_time_s: float | None
     unit: str
     window_end_s: float
+    end_error: float | None = None
 
 
 @dataclass
 class ActuatorStats(_Fields):
-    """PWM statistics of one output channel over the window; saturation is the fraction of
-    samples within the tolerance of the lower or upper limit. None when it has no sample."""
+    """PWM statistics of one output channel over the window (None when it has no sample).
+
+    Saturation is the fraction of the samples IN THE AIR (``saturation_samples`` of them;
+    the whole window when the log has no landed state) within the tolerance of the lower or
+    upper limit, the limits being the ones the log itself configures (``limits_source``):
+    idle outputs on the ground, at the disarmed or minimum value, are not saturation.
+    """
 
     index: int
     name: str
@@ -156,6 +174,7 @@ class ActuatorStats(_Fields):
     limits_us: tuple[float, float]
     limits_source: str
     window: str
+    saturation_samples: int = 0
 
 
 @dataclass
@@ -177,11 +196,15 @@ class AxisCarrier:
 
 @dataclass
 class Correlations:
-    """Correlation of each output with each axis command, and per axis the outputs with
-    ``|correlation| >= 0.5``, strongest first."""
+    """Correlation of each output with each axis command (``by_output``); per axis the
+    outputs with ``|correlation| >= 0.5`` by their motion in the air (``in_air``: thrust's
+    share removed from the axis commands' correlations), strongest first; and the outputs
+    that did not move in the air (``unused``), which carry no axis."""
 
     by_output: dict[str, dict[str, float | None]] = field(default_factory=dict)
     carriers: dict[str, list[AxisCarrier]] = field(default_factory=dict)
+    unused: list[str] = field(default_factory=list)
+    in_air: dict[str, dict[str, float | None]] = field(default_factory=dict)
 
     def carriers_dict(self) -> dict[str, list[dict[str, Any]]]:
         return {ax: [asdict(r) for r in rows] for ax, rows in self.carriers.items()}
@@ -290,6 +313,8 @@ class Analysis:
             "imbalance": [d.to_dict() for d in self.imbalance],
             "correlations": self.correlations.by_output,
             "axis_actuators": self.correlations.carriers_dict(),
+            "unused_actuators": list(self.correlations.unused),
+            "axis_correlations_in_air": self.correlations.in_air,
             "vibration": {n: s.to_dict() for n, s in self.vibration.items()},
             "estimation": {ax: e.to_dict() for ax, e in self.estimation.items()},
             "position_estimation": {ax: e.to_dict()

@@ -293,6 +293,18 @@ def _check_integrity(log: FlightLog, ulog: Any, scan: UlogScan) -> None:
                    f"readable data; good data ends at {t_good:.3f} s", t_s=t_good,
                    truncated="ends inside" in scan.stop_reason,
                    corrupt="invalid" in scan.stop_reason)
+    for bad, resume, k, why in scan.damaged:
+        t = scan.data_times
+        after = int(t[k]) if k < t.size else t0 + int(log.duration_s * 1e6)
+        # the last sample before the region whose time is plausible (its neighbours in the
+        # region may carry garbage timestamps)
+        before = t[:k][(t[:k] >= t0) & (t[:k] <= after)]
+        t_before = (int(before.max()) - t0) / 1e6 if before.size else 0.0
+        t_after = (after - t0) / 1e6
+        integ.flag(f"{why}: bytes {bad}-{resume} are unreadable; good data stops at "
+                   f"{t_before:.3f} s and readable data resumes at byte {resume}, "
+                   f"{t_after:.3f} s (analysed from there on)", corrupt=True)
+        integ.gaps.append((t_before, max(t_after, t_before)))
     if ulog.file_corruption:
         integ.flag("pyulog reports file corruption (invalid or unknown messages skipped)",
                    corrupt=True)
