@@ -86,7 +86,7 @@ def format_value(value: Any, kind: str = "") -> str:
     text = f"{x:.{_decimals(x, significant, most)}f}"
     if kind == "" and "." in text:
         text = text.rstrip("0").rstrip(".")
-    return "0" if text in ("-0", "-0.0", "-0.00", "-0.000") else text
+    return text[1:] if text.startswith("-") and float(text) == 0 else text
 
 
 def text_table(head: Sequence[str], rows: Sequence[Sequence[Any]],

@@ -39,7 +39,8 @@ from tiltquad_px4.sim import metrics as mt
 
 __all__ = ["AXES", "LAG_MIN_CORRELATION", "NAV_STATES", "POSITION_ALIGN_S", "PWM_SIM_LIMITS_US",
            "RATE_AXES", "SATURATION_TOL_US", "STEP_MIN_DEG", "UNUSED_SPAN_US", "Analysis",
-           "analyse", "analysis_window", "mode_name", "output_limits", "segmentation"]
+           "analyse", "analysis_window", "disarmed_value", "mode_name", "output_limits",
+           "segmentation"]
 
 AXES = ("roll", "pitch", "yaw")
 RATE_AXES = ("p", "q", "r")
@@ -298,6 +299,37 @@ def _model_limits(channel: int) -> tuple[float, float, str]:
         return 1000.0, 2000.0, "default 1000-2000 us"
 
 
+def disarmed_value(log: FlightLog, instance: int, channel: int) -> float | None:
+    """The PWM an output holds when disarmed or unused, us: PX4 ``PWM_MAIN_DISn`` /
+    ``PWM_AUX_DISn`` / ``PWM_DISARMED``, PX4 SITL's pwm_out_sim 900 us; None when unknown."""
+    k = next((o.index for o in log.outputs
+              if o.instance == instance and o.channel == channel), None)
+    if k is not None and k in log.output_limits:
+        return log.output_disarmed.get(k)
+    grp = "MAIN" if instance == 0 else "AUX"
+    v = _param(log.parameters, f"PWM_{grp}_DIS{channel}", f"PWM_{grp}_DISARM", "PWM_DISARMED")
+    if v is None and log.format == "ulog" and "SITL" in log.software:
+        v = PWM_SIM_LIMITS_US[2]
+    return v
+
+
+def _saturation(sat: np.ndarray, lo: float, hi: float,
+                disarmed: float | None) -> tuple[float | None, ...]:
+    """Saturated, lower and upper fraction of the in-air samples ``sat``, the idle ones left
+    out: samples at a disarmed value outside the range, and an output that sat still at its
+    lower limit (one that was not driven: e.g. a VTOL's pusher in hover)."""
+    tol = SATURATION_TOL_US
+    if disarmed is not None and not lo - tol <= disarmed <= hi + tol:
+        sat = sat[np.abs(sat - disarmed) > tol]
+    if sat.size == 0:
+        return (None,) * 3
+    if float(sat.max() - sat.min()) <= UNUSED_SPAN_US and float(sat.max()) <= lo + tol:
+        return (0.0, 0.0, 0.0)
+    low = float(np.mean(sat <= lo + tol))
+    up = float(np.mean(sat >= hi - tol))
+    return (low + up, low, up)
+
+
 def _actuator_stats(log: FlightLog, ch: OutputChannel, v: np.ndarray, sat: np.ndarray,
                     kind: str) -> ActuatorStats:
     """Statistics of one output's finite samples ``v`` over the window and its saturation
@@ -305,11 +337,7 @@ def _actuator_stats(log: FlightLog, ch: OutputChannel, v: np.ndarray, sat: np.nd
     lo, hi, src = output_limits(log, ch.instance, ch.channel)
     stats: tuple[float | None, ...] = (None,) * 4 if v.size == 0 else (
         float(v.min()), float(v.mean()), float(v.max()), float(v.std()))
-    fractions: tuple[float | None, ...] = (None,) * 3
-    if sat.size:
-        low = float(np.mean(sat <= lo + SATURATION_TOL_US))
-        up = float(np.mean(sat >= hi - SATURATION_TOL_US))
-        fractions = (low + up, low, up)
+    fractions = _saturation(sat, lo, hi, disarmed_value(log, ch.instance, ch.channel))
     return ActuatorStats(ch.index, ch.name, ch.instance, ch.channel, *stats, *fractions,
                          samples=int(v.size), limits_us=(lo, hi), limits_source=src,
                          window=kind, saturation_samples=int(sat.size))

@@ -130,10 +130,12 @@ def _mode_names(log: FlightLog) -> dict[str, str]:
 
 
 def _output_limits(log: FlightLog) -> list[list[Any]]:
-    """``[index, lower us, upper us, source]`` of every output, as the analysis finds them."""
-    from tiltquad_px4.logs.analysis import output_limits
+    """``[index, lower us, upper us, source, disarmed us or None]`` of every output, as the
+    analysis finds them."""
+    from tiltquad_px4.logs.analysis import disarmed_value, output_limits
 
-    return [[o.index, *output_limits(log, o.instance, o.channel)] for o in log.outputs]
+    return [[o.index, *output_limits(log, o.instance, o.channel),
+             disarmed_value(log, o.instance, o.channel)] for o in log.outputs]
 
 
 def _log_metadata(log: FlightLog) -> dict[str, str]:

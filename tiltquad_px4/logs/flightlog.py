@@ -195,6 +195,8 @@ class FlightLog:
     output_limits : dict
         Output index -> (lower us, upper us, where they come from), when the file states
         them (a log exported by this package); else they follow from the parameters.
+    output_disarmed : dict
+        Output index -> disarmed PWM, us, stated with ``output_limits``.
     """
 
     path: Path
@@ -213,6 +215,7 @@ class FlightLog:
     integrity: Integrity = field(default_factory=Integrity)
     mode_names: dict[float, str] = field(default_factory=dict)
     output_limits: dict[int, tuple[float, float, str]] = field(default_factory=dict)
+    output_disarmed: dict[int, float] = field(default_factory=dict)
 
     def has(self, *names: str) -> bool:
         """True when every named signal is present and non-empty."""

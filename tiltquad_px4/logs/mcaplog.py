@@ -219,8 +219,10 @@ def _from_export(rec: Recording, log: FlightLog) -> FlightLog:
     if integ.get("good_until_s") is not None:
         log.integrity.good_until_s = float(integ["good_until_s"])
     log.integrity.gaps = [(float(a), float(b)) for a, b in integ.get("gaps", [])]
-    log.output_limits = {int(k): (float(lo), float(hi), str(src))
-                         for k, lo, hi, src in json.loads(meta.get("output_limits", "[]"))}
+    for k, lo, hi, src, dis in json.loads(meta.get("output_limits", "[]")):
+        log.output_limits[int(k)] = (float(lo), float(hi), str(src))
+        if dis is not None:
+            log.output_disarmed[int(k)] = float(dis)
     for p in rec.problems:
         if "not closed" in p:
             t_good = _last_message_s(rec) + offset

@@ -156,7 +156,9 @@ class ActuatorStats(_Fields):
     Saturation is the fraction of the samples IN THE AIR (``saturation_samples`` of them;
     the whole window when the log has no landed state) within the tolerance of the lower or
     upper limit, the limits being the ones the log itself configures (``limits_source``):
-    idle outputs on the ground, at the disarmed or minimum value, are not saturation.
+    idle outputs on the ground, at the disarmed or minimum value, are not saturation, nor
+    are samples in the air at a disarmed value outside the limits or an output that sat
+    still at its lower limit all the time in the air (not driven).
     """
 
     index: int
