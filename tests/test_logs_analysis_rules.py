@@ -223,9 +223,12 @@ def test_axis_carriers_agree_with_the_logs_effectiveness(shared_dir):
     assert m["axis_actuators"]["roll"] and m["axis_actuators"]["pitch"]
     for ax, arm in (("roll", "PY"), ("pitch", "PX")):
         for row in m["axis_actuators"][ax]:
-            k = int(row["name"][3:]) - 1             # outN = motor N = rotor N-1 here
+            n = int(row["name"][3:])
+            k = p[f"PWM_MAIN_FUNC{n}"] - 101         # output function Motor k+1 = rotor k
             eff = p[f"CA_ROTOR{k}_CT"] * p[f"CA_ROTOR{k}_{arm}"] * (-1 if ax == "roll" else 1)
+            assert row["effectiveness"] == pytest.approx(eff)
             assert np.sign(row["correlation"]) == np.sign(eff), (ax, row)
+    assert set(m["axis_effectiveness"]) == {"out1", "out2", "out3", "out4"}
 
 
 def test_tracking_without_the_settling_after_steps(tmp_path):

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from tiltquad_px4.logs.effectiveness import output_effectiveness
 from tiltquad_px4.logs.flightlog import FlightLog, OutputChannel, Signal
 from tiltquad_px4.logs.results import (
     ActuatorStats,
@@ -37,10 +38,10 @@ from tiltquad_px4.logs.results import (
 )
 from tiltquad_px4.sim import metrics as mt
 
-__all__ = ["AXES", "LAG_MIN_CORRELATION", "NAV_STATES", "POSITION_ALIGN_S", "PWM_SIM_LIMITS_US",
-           "RATE_AXES", "SATURATION_TOL_US", "STEP_MIN_DEG", "UNUSED_SPAN_US", "Analysis",
-           "analyse", "analysis_window", "disarmed_value", "mode_name", "output_limits",
-           "segmentation"]
+__all__ = ["AXES", "LAG_MIN_CORRELATION", "MIN_EFFECTIVENESS_SHARE", "NAV_STATES",
+           "POSITION_ALIGN_S", "PWM_SIM_LIMITS_US", "RATE_AXES", "SATURATION_TOL_US",
+           "STEP_MIN_DEG", "UNUSED_SPAN_US", "Analysis", "analyse", "analysis_window",
+           "disarmed_value", "mode_name", "output_limits", "segmentation"]
 
 AXES = ("roll", "pitch", "yaw")
 RATE_AXES = ("p", "q", "r")
@@ -445,10 +446,15 @@ def _axis_correlations(v: np.ndarray, cmds: dict[str, np.ndarray],
             for k, c in cmds.items()}
 
 
-def _carriers(corr: dict[str, dict[str, float | None]],
-              cmds: dict[str, Any]) -> dict[str, list[AxisCarrier]]:
+#: a motor whose effectiveness on an axis is below this share of the largest is no carrier
+MIN_EFFECTIVENESS_SHARE = 0.05
+
+
+def _carriers(corr: dict[str, dict[str, float | None]], cmds: dict[str, Any],
+              eff: dict[str, dict[str, float]]) -> dict[str, list[AxisCarrier]]:
     """Per axis, the outputs correlating at least 0.5 with its command (torque setpoint,
-    else rate setpoint, else measured rate), strongest first."""
+    else rate setpoint, else measured rate), strongest first; where the log gives an
+    output's effectiveness (``eff``), one with next to none on the axis is left out."""
     carriers: dict[str, list[AxisCarrier]] = {}
     for ax in (*AXES, "thrust"):
         keys = [f"{ax}_torque_sp", f"{ax}_rate_sp", f"{ax}_rate"] if ax != "thrust" \
@@ -456,8 +462,14 @@ def _carriers(corr: dict[str, dict[str, float | None]],
         key = next((k for k in keys if k in cmds), None)
         if key is None:
             continue
-        rows = [AxisCarrier(nm, c[key]) for nm, c in corr.items()
-                if c.get(key) is not None and abs(c[key]) >= 0.5]
+        top = max((abs(e[ax]) for e in eff.values()), default=0.0) if ax != "thrust" else 0.0
+        rows = []
+        for nm, c in corr.items():
+            share = eff[nm][ax] if top > 0 and nm in eff else None
+            if c.get(key) is None or abs(c[key]) < 0.5 or (
+                    share is not None and abs(share) < MIN_EFFECTIVENESS_SHARE * top):
+                continue
+            rows.append(AxisCarrier(nm, c[key], share))
         rows.sort(key=lambda r: -abs(r.correlation))
         carriers[ax] = rows
     return carriers
@@ -467,7 +479,8 @@ def _correlations(log: FlightLog, window: AnalysisWindow,
                   in_air: list[tuple[float, float]]) -> Correlations:
     """Correlation of each output with each command over the window; the actuators carrying
     each axis by their motion in the air (thrust's share removed, see
-    :func:`_axis_correlations`), leaving out the outputs that did not move there
+    :func:`_axis_correlations`) and the log's own effectiveness where it has one (see
+    :mod:`tiltquad_px4.logs.effectiveness`), leaving out the outputs that did not move there
     (``unused``: span of at most ``UNUSED_SPAN_US``)."""
     if not log.has("outputs"):
         return Correlations()
@@ -496,7 +509,8 @@ def _correlations(log: FlightLog, window: AnalysisWindow,
             unused.append(ch.name)
             continue
         moving[ch.name] = _axis_correlations(v, c_air, thrust)
-    return Correlations(corr, _carriers(moving, cmds), unused, moving)
+    eff = output_effectiveness(log)
+    return Correlations(corr, _carriers(moving, cmds, eff), unused, moving, eff)
 
 
 def _sensor_spectrum(s: Signal, window: AnalysisWindow, unit: str,

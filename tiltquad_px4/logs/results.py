@@ -190,10 +190,12 @@ class MotorImbalance(_Fields):
 
 @dataclass
 class AxisCarrier:
-    """An output that follows an axis command (Pearson correlation)."""
+    """An output that follows an axis command (Pearson correlation) and its moment on the
+    axis per unit command where the log configures it (PX4's effectiveness), else None."""
 
     name: str
     correlation: float
+    effectiveness: float | None = None
 
 
 @dataclass
@@ -201,12 +203,14 @@ class Correlations:
     """Correlation of each output with each axis command (``by_output``); per axis the
     outputs with ``|correlation| >= 0.5`` by their motion in the air (``in_air``: thrust's
     share removed from the axis commands' correlations), strongest first; and the outputs
-    that did not move in the air (``unused``), which carry no axis."""
+    that did not move in the air (``unused``), which carry no axis; ``effectiveness`` is each
+    motor's roll/pitch/yaw moment per unit command from the log's own parameters."""
 
     by_output: dict[str, dict[str, float | None]] = field(default_factory=dict)
     carriers: dict[str, list[AxisCarrier]] = field(default_factory=dict)
     unused: list[str] = field(default_factory=list)
     in_air: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    effectiveness: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def carriers_dict(self) -> dict[str, list[dict[str, Any]]]:
         return {ax: [asdict(r) for r in rows] for ax, rows in self.carriers.items()}
@@ -317,6 +321,7 @@ class Analysis:
             "axis_actuators": self.correlations.carriers_dict(),
             "unused_actuators": list(self.correlations.unused),
             "axis_correlations_in_air": self.correlations.in_air,
+            "axis_effectiveness": self.correlations.effectiveness,
             "vibration": {n: s.to_dict() for n, s in self.vibration.items()},
             "estimation": {ax: e.to_dict() for ax, e in self.estimation.items()},
             "position_estimation": {ax: e.to_dict()
