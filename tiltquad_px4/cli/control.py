@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from tiltquad_px4.cli import add_vehicle_option, number
+from tiltquad_px4.formatting import text_table
 from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
 from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.vehicle import load_vehicle
@@ -94,12 +95,13 @@ def cmd_design(args: argparse.Namespace) -> int:
     how = "ideal loop" if not m["actuator_lag"] else \
         f"with actuator lags and {m['delay_s'] * 1000:.0f} ms delay"
     print(f"\nloop-at-a-time margins at each actuator ({how}):")
-    for a, x in m["per_actuator"].items():
-        gm = "inf" if x["gain_margin_db"] is None else f"{x['gain_margin_db']:.1f}"
-        pm = "inf" if x["phase_margin_deg"] is None else f"{x['phase_margin_deg']:.1f}"
-        wc = "-" if x["crossover_rad_s"] is None else f"{x['crossover_rad_s']:.2f}"
-        print(f"  {a:8s} gain margin {gm:>6s} dB  phase margin {pm:>6s} deg  "
-              f"crossover {wc:>6s} rad/s")
+    rows = [[a, "inf" if x["gain_margin_db"] is None else f"{x['gain_margin_db']:.1f}",
+             "inf" if x["phase_margin_deg"] is None else f"{x['phase_margin_deg']:.1f}",
+             "-" if x["crossover_rad_s"] is None else f"{x['crossover_rad_s']:.2f}"]
+            for a, x in m["per_actuator"].items()]
+    table = text_table(["actuator", "gain margin dB", "phase margin deg", "crossover rad/s"],
+                       rows)
+    print("\n".join("  " + line for line in table.splitlines()))
     return 0
 
 

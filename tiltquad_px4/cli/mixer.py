@@ -10,6 +10,7 @@ from typing import Any
 
 from tiltquad_px4.cli import add_vehicle_option, output_folder, path_word
 from tiltquad_px4.errors import UserError
+from tiltquad_px4.formatting import text_table
 from tiltquad_px4.px4.generate import LAYOUTS, PX4_TARGETS, generate
 from tiltquad_px4.px4.mixer_compare import compare, format_comparison
 from tiltquad_px4.px4.mixer_file import (
@@ -284,8 +285,5 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
-    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
-    out = ["  ".join(h.ljust(w) for h, w in zip(header, widths)),
-           "  ".join("-" * w for w in widths)]
-    out += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
-    return "\n".join(out)
+    """Cells as they are, in left-aligned columns (the one table layout)."""
+    return text_table(header, [[str(c) for c in r] for r in rows], align="l" * len(header))

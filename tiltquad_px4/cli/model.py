@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.formatting import text_table
 from tiltquad_px4.model.linear import (
     BV_ROWS,
     EFFECTIVENESS_ROWS,
@@ -43,11 +44,8 @@ def register(sub: Any) -> None:
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
-    widths = [max(len(str(r[i])) for r in [header] + rows) for i in range(len(header))]
-    line = "  ".join(h.rjust(w) for h, w in zip(header, widths))
-    out = [line, "  ".join("-" * w for w in widths)]
-    out += ["  ".join(str(c).rjust(w) for c, w in zip(r, widths)) for r in rows]
-    return "\n".join(out)
+    """Cells as they are, in right-aligned columns (the one table layout)."""
+    return text_table(header, [[str(c) for c in r] for r in rows], align="r" * len(header))
 
 
 def _matrix(m: np.ndarray, rows: list[str], cols: list[str], fmt: str = "{:.4g}") -> str:

@@ -9,6 +9,7 @@ from typing import Any
 
 from tiltquad_px4.cli import add_vehicle_option, number, output_folder, path_word
 from tiltquad_px4.errors import UserError
+from tiltquad_px4.formatting import text_table
 from tiltquad_px4.gnc.control import WEIGHT_SETS
 from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
@@ -143,13 +144,13 @@ def summary(m: dict) -> str:
     out = [f"{m['scenario']}: {m.get('controller')} controller, {m.get('estimator')} estimator, "
            f"seed {m.get('seed')}, {m.get('real_time_factor')}x real time"]
     if m["steps"]:
-        out.append(f"  {'signal':6s} {'from':>8s} {'to':>8s} {'rise s':>7s} {'settle s':>8s} "
-                   f"{'overshoot %':>11s} {'ss error':>9s}")
-        for s in m["steps"]:
-            out.append(f"  {s['signal']:6s} {s['initial']:8.2f} {s['reference']:8.2f} "
-                       f"{_fmt(s['rise_time_s']):>7s} {_fmt(s['settling_time_s']):>8s} "
-                       f"{_fmt(s['overshoot_pct'], 1):>11s} {_fmt(s['steady_state_error'], 3):>9s}"
-                       f" {s['unit']}")
+        rows = [[s["signal"], f"{s['initial']:.2f}", f"{s['reference']:.2f}",
+                 _fmt(s["rise_time_s"]), _fmt(s["settling_time_s"]),
+                 _fmt(s["overshoot_pct"], 1), _fmt(s["steady_state_error"], 3), s["unit"]]
+                for s in m["steps"]]
+        table = text_table(["signal", "from", "to", "rise s", "settle s", "overshoot %",
+                            "ss error", "unit"], rows, align="lrrrrrrl")
+        out += ["  " + line for line in table.splitlines()]
     if "drift_m" in m:
         out.append(f"  drift_m {m['drift_m']:.3f}")
     if "altitude_drop_m" in m:
