@@ -29,17 +29,27 @@ __all__ = ["cmd_check", "cmd_compare", "cmd_eval", "cmd_generate", "cmd_show", "
 
 
 def register(sub: Any) -> None:
+    """The ``mixer`` command group."""
     mixer = sub.add_parser("mixer", help="PX4 legacy mixer files: check, eval, show, compare, "
                            "and generate mixers and airframes from a vehicle")
     msub = mixer.add_subparsers(dest="command", metavar="SUBCOMMAND")
     msub.required = True
+    _add_check(msub)
+    _add_eval(msub)
+    _add_show(msub)
+    _add_compare(msub)
+    _add_generate(msub)
 
+
+def _add_check(msub: Any) -> None:
     p = msub.add_parser("check", help="check mixer files as PX4 parses them (exit 0 if valid, "
                         "else FILE:LINE: message and exit 2)")
     p.add_argument("files", nargs="+", metavar="FILE", type=path_word("a mixer file"))
     p.add_argument("--quiet", action="store_true", help="print nothing for valid files")
     p.set_defaults(func=cmd_check)
 
+
+def _add_eval(msub: Any) -> None:
     p = msub.add_parser("eval", help="evaluate a mixer file for given controls: outputs in "
                         "-1..1 and PWM in us")
     p.add_argument("file", metavar="FILE", type=path_word("a mixer file"))
@@ -63,11 +73,15 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_eval)
 
+
+def _add_show(msub: Any) -> None:
     p = msub.add_parser("show", help="table of coefficients per output and control")
     p.add_argument("file", metavar="FILE", type=path_word("a mixer file"))
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_show)
 
+
+def _add_compare(msub: Any) -> None:
     p = msub.add_parser("compare", help="two mixer files side by side, with each difference "
                         "explained")
     p.add_argument("a", metavar="A", type=path_word("a mixer file"))
@@ -76,6 +90,8 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_compare)
 
+
+def _add_generate(msub: Any) -> None:
     p = msub.add_parser("generate", help="PX4 mixers, airframes and a .params file from a "
                         "vehicle's hover allocation")
     add_vehicle_option(p)
