@@ -116,48 +116,11 @@ def run_demo(out_dir: str | Path = "tiltquad-demo", vehicle_spec: str = "aliv3",
     out.mkdir(parents=True, exist_ok=True)
     vehicle = load_vehicle(vehicle_spec)
     _say(f"tiltquad-px4 demo: vehicle {vehicle.name} -> {out}/")
-    main_mix = aux_mix = None
-    generated: list[str] = []
-    try:
-        from tiltquad_px4.px4.generate import generate
-
-        paths = generate(vehicle_spec, out / "px4", px4="both", layout="main4+aux4")
-        generated = [str(p.relative_to(out)) for p in paths]
-        mains = [p for p in paths if p.name.endswith(".main.mix") and "main8" not in p.name]
-        auxs = [p for p in paths if p.name.endswith(".aux.mix")]
-        main_mix = str(mains[0]) if mains else None
-        aux_mix = str(auxs[0]) if auxs else None
-        _say(f"  generated {len(paths)} PX4 files (mixers, airframes) in {out}/px4")
-    except ImportError:  # pragma: no cover - the generator is part of the package
-        _say("  PX4 file generator not available: mixer-in-the-loop skipped")
+    generated, main_mix, aux_mix = _generate_px4_files(vehicle_spec, out)
     lin = linearize(vehicle)
     _warm_up(vehicle, lin)
-
-    job_list = [Job(n, n, str(out / "scenarios" / n), 0, "lqr", True) for n in BUILTIN]
-    if main_mix is not None:
-        job_list.append(Job("mixer-in-the-loop", MIXER_SCENARIO,
-                            str(out / "mixer-in-the-loop" / MIXER_SCENARIO), 0, "cascade",
-                            True, attitude_rate=100.0))
-    job_list += [Job(f"estimation seed {s}", "estimation",
-                     str(out / "estimation-seeds" / f"seed-{s}"), s, "lqr", False)
-                 for s in range(1, seeds + 1)]
-    results: dict[str, dict] = {}
-    n = len(job_list)
-    init = (vehicle, lin, (main_mix, aux_mix), vehicle_spec)
-    if jobs > 1:
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp
-        with ctx.Pool(jobs, initializer=_init_worker, initargs=init) as pool:
-            for k, (job, m, dt) in enumerate(pool.imap_unordered(_run_job, job_list), 1):
-                results[job.label] = m
-                _say(f"  [{k:2d}/{n}] {job.label:34s} {dt:5.1f} s "
-                     f"({m['real_time_factor']}x real time)")
-    else:
-        _init_worker(*init)
-        for k, job in enumerate(job_list, 1):
-            job, m, dt = _run_job(job)
-            results[job.label] = m
-            _say(f"  [{k:2d}/{n}] {job.label:34s} {dt:5.1f} s "
-                 f"({m['real_time_factor']}x real time)")
+    job_list = _jobs(out, seeds, with_mixer=main_mix is not None)
+    results = _run_jobs(job_list, (vehicle, lin, (main_mix, aux_mix), vehicle_spec), jobs)
     summary = build_summary(results, seeds, BaroNoise.of(vehicle))
     summary["generated_px4_files"] = generated
     summary["wall_time_s"] = round(time.perf_counter() - t_start, 1)
@@ -166,6 +129,52 @@ def run_demo(out_dir: str | Path = "tiltquad-demo", vehicle_spec: str = "aliv3",
     (out / "index.html").write_text(html_report(summary, results, out), encoding="utf-8")
     _say(f"  wrote {out}/index.html, table.md, summary.json in {summary['wall_time_s']} s")
     return summary
+
+
+def _generate_px4_files(vehicle_spec: str, out: Path) -> tuple[list[str], str | None,
+                                                                 str | None]:
+    """The PX4 files into ``out/px4``: (paths written, main mixer, aux mixer)."""
+    from tiltquad_px4.px4.generate import generate
+
+    paths = generate(vehicle_spec, out / "px4", px4="both", layout="main4+aux4")
+    mains = [p for p in paths if p.name.endswith(".main.mix") and "main8" not in p.name]
+    auxs = [p for p in paths if p.name.endswith(".aux.mix")]
+    _say(f"  generated {len(paths)} PX4 files (mixers, airframes) in {out}/px4")
+    return ([str(p.relative_to(out)) for p in paths], str(mains[0]) if mains else None,
+            str(auxs[0]) if auxs else None)
+
+
+def _jobs(out: Path, seeds: int, with_mixer: bool) -> list[Job]:
+    """Every built-in scenario, the mixer-in-the-loop flight and the estimation seeds."""
+    job_list = [Job(n, n, str(out / "scenarios" / n), 0, "lqr", True) for n in BUILTIN]
+    if with_mixer:
+        job_list.append(Job("mixer-in-the-loop", MIXER_SCENARIO,
+                            str(out / "mixer-in-the-loop" / MIXER_SCENARIO), 0, "cascade",
+                            True, attitude_rate=100.0))
+    return job_list + [Job(f"estimation seed {s}", "estimation",
+                           str(out / "estimation-seeds" / f"seed-{s}"), s, "lqr", False)
+                       for s in range(1, seeds + 1)]
+
+
+def _run_jobs(job_list: list[Job], init: tuple, jobs: int) -> dict[str, dict]:
+    """Run the jobs (in ``jobs`` forked workers when > 1), with a progress line each."""
+    results: dict[str, dict] = {}
+    n = len(job_list)
+
+    def done(k: int, job: Job, m: dict, dt: float) -> None:
+        results[job.label] = m
+        _say(f"  [{k:2d}/{n}] {job.label:34s} {dt:5.1f} s ({m['real_time_factor']}x real time)")
+
+    if jobs > 1:
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp
+        with ctx.Pool(jobs, initializer=_init_worker, initargs=init) as pool:
+            for k, (job, m, dt) in enumerate(pool.imap_unordered(_run_job, job_list), 1):
+                done(k, job, m, dt)
+    else:
+        _init_worker(*init)
+        for k, job in enumerate(job_list, 1):
+            done(k, *_run_job(job))
+    return results
 
 
 # ------------------------------------------------------------------------- the comparison
