@@ -13,6 +13,7 @@ import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from tiltquad_px4 import __version__
 from tiltquad_px4.errors import UserError
@@ -110,6 +111,19 @@ def add_vehicle_option(p: argparse.ArgumentParser) -> None:
     """The ``--vehicle`` option shared by every command that needs a vehicle."""
     p.add_argument("--vehicle", type=path_word("a vehicle name or TOML file"), default="aliv3",
                    metavar="NAME|FILE", help=VEHICLE_HELP)
+
+
+def add_json_option(p: argparse.ArgumentParser) -> None:
+    """The ``--json`` option of every command with machine-readable output."""
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+
+def command_group(sub: Any, name: str, help: str) -> Any:
+    """A command group ``tiltquad-px4 NAME SUBCOMMAND``: its (required) subcommands."""
+    group = sub.add_parser(name, help=help)
+    commands = group.add_subparsers(dest="command", metavar="SUBCOMMAND")
+    commands.required = True
+    return commands
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

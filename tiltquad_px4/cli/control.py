@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.cli import add_vehicle_option, number
+from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group, number
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
 from tiltquad_px4.model.linear import linearize
@@ -19,9 +19,7 @@ __all__ = ["cmd_design", "design_report", "register"]
 
 
 def register(sub: Any) -> None:
-    ctl = sub.add_parser("control", help="controller design: LQR gains, poles, margins")
-    csub = ctl.add_subparsers(dest="command", metavar="SUBCOMMAND")
-    csub.required = True
+    csub = command_group(sub, "control", "controller design: LQR gains, poles, margins")
     p = csub.add_parser(
         "design", help="design the attitude, altitude and position LQRs and report them",
         description="LQR on the thesis' sub-states (attitude [p q r roll pitch yaw], altitude "
@@ -37,7 +35,7 @@ def register(sub: Any) -> None:
                         "40 Hz: 1.5 periods of zero-order hold and gyro averaging)")
     p.add_argument("--ideal", action="store_true",
                    help="margins of the ideal loop (no actuator lag, no delay)")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(p)
     p.set_defaults(func=cmd_design)
 
 

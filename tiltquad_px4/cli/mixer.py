@@ -8,7 +8,13 @@ import math
 import sys
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option, output_folder, path_word
+from tiltquad_px4.cli import (
+    add_json_option,
+    add_vehicle_option,
+    command_group,
+    output_folder,
+    path_word,
+)
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.px4.generate import LAYOUTS, PX4_TARGETS, generate
@@ -30,10 +36,8 @@ __all__ = ["cmd_check", "cmd_compare", "cmd_eval", "cmd_generate", "cmd_show", "
 
 def register(sub: Any) -> None:
     """The ``mixer`` command group."""
-    mixer = sub.add_parser("mixer", help="PX4 legacy mixer files: check, eval, show, compare, "
-                           "and generate mixers and airframes from a vehicle")
-    msub = mixer.add_subparsers(dest="command", metavar="SUBCOMMAND")
-    msub.required = True
+    msub = command_group(sub, "mixer", "PX4 legacy mixer files: check, eval, show, compare, "
+                         "and generate mixers and airframes from a vehicle")
     _add_check(msub)
     _add_eval(msub)
     _add_show(msub)
@@ -70,14 +74,14 @@ def _add_eval(msub: Any) -> None:
     p.add_argument("--motors", type=int, default=None, metavar="N",
                    help="the first N outputs are motors (default: the outputs that read the "
                    "thrust control); sets the 'hil' value the legacy simulator link sends")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(p)
     p.set_defaults(func=cmd_eval)
 
 
 def _add_show(msub: Any) -> None:
     p = msub.add_parser("show", help="table of coefficients per output and control")
     p.add_argument("file", metavar="FILE", type=path_word("a mixer file"))
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(p)
     p.set_defaults(func=cmd_show)
 
 
@@ -87,7 +91,7 @@ def _add_compare(msub: Any) -> None:
     p.add_argument("a", metavar="A", type=path_word("a mixer file"))
     p.add_argument("b", metavar="B", type=path_word("a mixer file"))
     p.add_argument("--all", action="store_true", help="list equal coefficients too")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(p)
     p.set_defaults(func=cmd_compare)
 
 

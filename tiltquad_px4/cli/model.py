@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.model.linear import (
     BV_ROWS,
@@ -22,9 +22,7 @@ from tiltquad_px4.model.vehicle import Vehicle, load_vehicle, vehicle_to_toml
 
 
 def register(sub: Any) -> None:
-    model = sub.add_parser("model", help="vehicle model: description, hover trim, linear model")
-    msub = model.add_subparsers(dest="command", metavar="SUBCOMMAND")
-    msub.required = True
+    msub = command_group(sub, "model", "vehicle model: description, hover trim, linear model")
 
     p = msub.add_parser("show", help="print the vehicle description")
     add_vehicle_option(p)
@@ -34,12 +32,12 @@ def register(sub: Any) -> None:
 
     p = msub.add_parser("trim", help="hover trim: motor speeds and PWM of every actuator")
     add_vehicle_option(p)
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(p)
     p.set_defaults(func=cmd_trim)
 
     p = msub.add_parser("linearize", help="linear model at hover: A, B, Bv, ranks")
     add_vehicle_option(p)
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(p)
     p.set_defaults(func=cmd_linearize)
 
 

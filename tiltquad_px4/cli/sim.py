@@ -7,7 +7,7 @@ import json
 import sys
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option, number, output_folder, path_word
+from tiltquad_px4.cli import add_vehicle_option, command_group, number, output_folder, path_word
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.gnc.control import WEIGHT_SETS
@@ -25,9 +25,7 @@ RATE_RANGE_HZ = (1.0, 100000.0)
 
 
 def register(sub: Any) -> None:
-    sim = sub.add_parser("sim", help="closed-loop simulation: scenarios, MCAP, metrics, plots")
-    ssub = sim.add_subparsers(dest="command", metavar="SUBCOMMAND")
-    ssub.required = True
+    ssub = command_group(sub, "sim", "closed-loop simulation: scenarios, MCAP, metrics, plots")
 
     p = ssub.add_parser(
         "run", help="run one scenario: DIR/run.mcap, DIR/metrics.json and PNG plots",
