@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,35 +49,38 @@ def _truth_and_reference(rec: Any) -> tuple[Any, Any, slice, slice]:
 
 def _plot_attitude(plt: Any, rec: Any, out_dir: Path, title: str) -> Path:
     """Roll, pitch, yaw response against the reference (figs. 4.1-4.3)."""
-    tr, ref, st, sr = _truth_and_reference(rec)
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for ax, k in zip(axes, ("roll", "pitch", "yaw")):
-        y = np.unwrap(tr[k]) if k == "yaw" else tr[k]
-        r = np.unwrap(ref[k]) if k == "yaw" else ref[k]
-        ax.plot(tr["t"][st], y[st] * DEG, label="response")
-        ax.plot(ref["t"][sr], r[sr] * DEG, "--", label="reference")
-        ax.set_ylabel(f"{k} [deg]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{title}: attitude")
-    axes[-1].set_xlabel("time [s]")
-    return _save(fig, out_dir / "attitude.png", plt)
+    def deg(k: str, y: np.ndarray) -> np.ndarray:
+        return (np.unwrap(y) if k == "yaw" else y) * DEG
+
+    return _plot_tracking(plt, rec, out_dir / "attitude.png", f"{title}: attitude",
+                          ("roll", "pitch", "yaw"), deg, lambda k: f"{k} [deg]")
 
 
 def _plot_position(plt: Any, rec: Any, out_dir: Path, title: str) -> Path:
     """x, y and height response against the reference."""
+    def height_up(k: str, y: np.ndarray) -> np.ndarray:
+        return -1.0 * y if k == "z" else 1.0 * y
+
+    return _plot_tracking(plt, rec, out_dir / "position.png", f"{title}: position (NED)",
+                          ("x", "y", "z"), height_up,
+                          lambda k: "height -z [m]" if k == "z" else f"{k} [m]")
+
+
+def _plot_tracking(plt: Any, rec: Any, path: Path, title: str, keys: tuple[str, ...],
+                   scale: Callable[[str, np.ndarray], np.ndarray],
+                   ylabel: Callable[[str], str]) -> Path:
+    """One panel per signal: the truth's response and the reference, dashed."""
     tr, ref, st, sr = _truth_and_reference(rec)
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for ax, k in zip(axes, ("x", "y", "z")):
-        sign = -1.0 if k == "z" else 1.0
-        ax.plot(tr["t"][st], sign * tr[k][st], label="response")
-        ax.plot(ref["t"][sr], sign * ref[k][sr], "--", label="reference")
-        ax.set_ylabel("height -z [m]" if k == "z" else f"{k} [m]")
+    fig, axes = plt.subplots(len(keys), 1, figsize=(8, 7), sharex=True)
+    for ax, k in zip(axes, keys):
+        ax.plot(tr["t"][st], scale(k, tr[k])[st], label="response")
+        ax.plot(ref["t"][sr], scale(k, ref[k])[sr], "--", label="reference")
+        ax.set_ylabel(ylabel(k))
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{title}: position (NED)")
+    axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
-    return _save(fig, out_dir / "position.png", plt)
+    return _save(fig, path, plt)
 
 
 def _plot_actuators(plt: Any, rec: Any, out_dir: Path, title: str) -> Path:
