@@ -124,3 +124,43 @@ def test_public_api_resolves_lazily():
             "assert tq.linearize(v).Bv.shape[0] == 6\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+def _public_definitions(tree: ast.Module) -> set[str]:
+    names = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+    return {n for n in names if not n.startswith("_")}
+
+
+def _declared_all(tree: ast.Module) -> list[str] | None:
+    for node in tree.body:
+        targets = node.targets if isinstance(node, ast.Assign) else \
+            [node.target] if isinstance(node, ast.AnnAssign) else []
+        if any(getattr(t, "id", None) == "__all__" for t in targets) and node.value is not None:
+            try:
+                return list(ast.literal_eval(node.value))
+            except ValueError:      # built at import (the package's lazy public API)
+                return []
+    return None
+
+
+def test_every_module_declares_its_interface():
+    """Each module that defines public functions or classes lists them in ``__all__``, and
+    every name in an ``__all__`` exists in its module."""
+    missing, unknown = [], []
+    for name, path in _modules().items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        declared = _declared_all(tree)
+        defined = _public_definitions(tree)
+        if declared is None:
+            if defined and not name.endswith("__main__"):
+                missing.append(name)
+            continue
+        bound = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} | defined | {
+            a.asname or a.name.split(".")[0] for n in ast.walk(tree)
+            if isinstance(n, (ast.Import, ast.ImportFrom)) for a in n.names}
+        unknown += [f"{name}.{n}" for n in declared if n not in bound]
+    assert not missing, f"modules without __all__: {missing}"
+    assert not unknown, f"__all__ names that the module does not define: {unknown}"

@@ -31,6 +31,9 @@ import numpy as np
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.logs.flightlog import FlightLog
 
+__all__ = ["export_csv", "export_mcap", "EXPORT_METADATA", "field_name", "LOG_PREFIX",
+           "time_offset"]
+
 #: MCAP metadata record name of an exported log's description
 EXPORT_METADATA = "tiltquad_px4.log_export"
 LOG_PREFIX = "/log/"
