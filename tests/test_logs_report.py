@@ -33,7 +33,7 @@ def test_every_shared_log_reports_without_error(batch, shared_dir):
         assert (folder / "report.html").is_file() and (folder / "metrics.json").is_file()
     index = (out / "index.html").read_text()
     for e in entries:
-        assert f"href='{e['name']}/report.html'" in index
+        assert f'href="{e["name"]}/report.html"' in index
 
 
 def test_metrics_json_has_the_issue_keys(batch):
@@ -55,8 +55,11 @@ def test_metrics_json_has_the_issue_keys(batch):
 def test_reports_are_self_contained(batch):
     _, out, entries = batch
     html = (out / "px4ulogtests__14_19_29_ulg" / "report.html").read_text()
-    assert html.count("src='data:image/png;base64,") >= 4
-    assert not re.search(r"(src|href)=['\"]https?://", html)
+    # one interactive plot per figure (attitude, rates, outputs, vibration), BokehJS inlined
+    assert html.count("<div data-figure=") >= 4
+    markup = re.sub(r"(?s)<script[^>]*>.*?</script>", "<script></script>", html)
+    assert not re.search(r"(src|href)=['\"]https?://", markup)
+    assert not re.search(r"<script[^>]* src=", html)
     for section in ("Flight segments", "Attitude tracking", "Step responses", "Rate tracking",
                     "Actuator outputs", "Which actuators carry each axis", "Vibration"):
         assert section in html
@@ -90,7 +93,7 @@ def test_compare_two_logs(shared_dir, tmp_path, capsys):
     page = tmp_path / "page"
     assert main(["log", "compare", str(a), str(b), "--out", str(page)]) == 0
     html = (page / "compare.html").read_text()
-    assert html.count("src='data:image/png;base64,") == 2 and "attitude.roll.rmse_deg" in html
+    assert html.count("<div data-figure=") == 2 and "attitude.roll.rmse_deg" in html
     assert json.loads((page / "compare.json").read_text())["rows"] == list(rows.values())
 
 

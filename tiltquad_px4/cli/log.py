@@ -56,6 +56,9 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
                    help="worker processes for batches (default: the number of cores, at "
                         "most 2)")
     r.add_argument("--no-plots", action="store_true", help="tables only (faster)")
+    r.add_argument("--png", action="store_true",
+                   help="also write the figures as PNG files for print (attitude.png, "
+                        "rates.png, outputs.png, vibration.png) beside each report")
     r.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
                    help="for simulation recordings: judge the estimate (default, as in flight "
                         "logs) or the true attitude")
@@ -204,6 +207,7 @@ class ReportJob(NamedTuple):
     strict: bool
     progress: bool = False
     attitude: str = "estimate"
+    png: bool = False
 
 
 #: what a report job gives back: path, metrics, error, seconds
@@ -218,7 +222,7 @@ def _report_worker(job: ReportJob) -> _Result:
     t0 = time.perf_counter()
     try:
         m = report_one(Path(job.path), Path(job.out), plots=job.plots, tiltquad=job.tiltquad,
-                       progress=progress, attitude=job.attitude)
+                       progress=progress, attitude=job.attitude, png=job.png)
         if job.strict and m["missing"]:
             return job.path, m, f"{job.path}: missing topics: " + "; ".join(m["missing"]), \
                 time.perf_counter() - t0
@@ -268,7 +272,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         return _report_single(files[0], args)
     names = _unique_names(files)
     jobs = [ReportJob(str(f), str(args.out / n), not args.no_plots, args.tiltquad, args.strict,
-                      False, args.attitude)
+                      False, args.attitude, args.png)
             for f, n in zip(files, names, strict=True)]
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:
@@ -294,7 +298,7 @@ def _report_single(path: Path, args: argparse.Namespace) -> int:
     from tiltquad_px4.logs.report import summary_row
 
     job = ReportJob(str(path), str(args.out), not args.no_plots, args.tiltquad, args.strict,
-                    True, args.attitude)
+                    True, args.attitude, args.png)
     print(f"[1/1] {path} ...", file=sys.stderr, flush=True)
     _, m, err, dt = _report_worker(job)
     if err is not None:
@@ -318,7 +322,8 @@ def _batch_results(jobs: list[ReportJob],
 
     try:
         ctx = mp.get_context("fork")
-        warm_up(tlogs=any(j.path.lower().endswith(".tlog") for j in jobs))  # shared by forks
+        warm_up(tlogs=any(j.path.lower().endswith(".tlog") for j in jobs),
+                plots=any(j.plots for j in jobs))  # shared by the forks
     except ValueError:
         ctx = mp.get_context()
     pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx)
