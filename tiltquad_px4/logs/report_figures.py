@@ -49,7 +49,7 @@ def tracking_figure(x_range: tuple[float, float], series: dict[str, Any], column
                     window: list[tuple[float, float]], segments: dict | None = None,
                     angle_wrap: tuple[bool, ...] = (False, False, False)) -> Figure:
     """Setpoint (held between samples) against estimate per axis, the analysis window shaded;
-    with ``segments``, the armed / in-air / flight-mode strip on top."""
+    with ``segments`` (when they hold any), the armed / in-air / flight-mode strip on top."""
     t, est, spt, sp = series["t"], series["est"], series["sp_t"], series["sp"]
     panels = []
     for k, lab in enumerate(labels):
@@ -59,9 +59,10 @@ def tracking_figure(x_range: tuple[float, float], series: dict[str, Any], column
         panels.append(Panel(f"{lab} [{unit}]", [
             Trace(f"{columns[k]} estimate", t, ye * unit_scale),
             Trace(f"{columns[k]} setpoint", spt, ys * unit_scale, step=True)], list(window)))
-    strip = None if segments is None else Strip(
-        segments.get("armed", []), segments.get("in_air", []),
-        [(m["mode"], m["start_s"]) for m in segments.get("modes", [])])
+    strip = None
+    if segments and any(segments.get(k) for k in ("armed", "in_air", "modes")):
+        strip = Strip(segments.get("armed", []), segments.get("in_air", []),
+                      [(m["mode"], m["start_s"]) for m in segments.get("modes", [])])
     return time_panels(panels, x_range, strip=strip)
 
 
