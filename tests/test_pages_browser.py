@@ -25,23 +25,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.test_sim import ROLL_STEP
 from tiltquad_px4.cli import main
 
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--hide-scrollbars", "--window-size=1280,2200"]
 
-ROLL_STEP = """
-name = "roll-step"
-description = "short roll step"
-duration = 4.0
-[initial]
-position = [0.0, 0.0, -1.0]
-[[step]]
-time = 0.5
-signal = "roll"
-value = 10.0
-"""
 
 #: runs first in the page: records errors, then (once BokehJS has drawn) what it shows
 PROBE = r"""<script>
@@ -243,7 +233,8 @@ def test_tlog_report_page(chromium, shared_logs, tmp_path, artefacts):
 
 
 def test_mcap_report_page_of_a_simulated_roll_step(chromium, tmp_path, artefacts):
-    """A 4 s run of our simulator: decimal tick labels on the time axis, the step table."""
+    """A 4 s run of our simulator (a 10 deg roll step at 0.5 s): decimal tick labels on the
+    time axis, the step table."""
     scenario = tmp_path / "roll.toml"
     scenario.write_text(ROLL_STEP)
     assert main(["sim", "run", str(scenario), "--out", str(tmp_path / "run"),
