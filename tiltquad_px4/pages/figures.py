@@ -104,11 +104,6 @@ class Figure:
                 "strip": self.strip.to_json() if self.strip else None,
                 "panels": [p.to_json() for p in self.panels]}
 
-    @property
-    def plot_count(self) -> int:
-        """How many plots the browser draws for this figure."""
-        return len(self.panels) + (self.strip is not None)
-
 
 def time_range(*ts: np.ndarray) -> tuple[float, float]:
     """First and last finite time over all ``ts`` (an empty or single instant widens to 1 s)."""
