@@ -56,7 +56,7 @@
     });
     if (lines.length) {
       f.add_tools(new Bokeh.HoverTool({renderers: lines, mode: "vline", tooltips: [
-        ["", "$name"], ["x", "@x{0.000}"], ["y", "@y{0.[000]}"]]}));
+        ["", "$name"], [spec.xlabel, "@x{0.000}"], [panel.ylabel, "@y{0.[000]}"]]}));
       styleLegend(f);
     }
     return f;
