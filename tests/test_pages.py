@@ -34,8 +34,11 @@ def test_envelope_keeps_every_peak_and_the_ends_of_a_long_trace():
 
 
 def test_table_cells_keep_their_decimal_point():
-    assert [fmt(v) for v in (57.57143, 0.00862, 1349.6, 999.6, 4.0, None, float("nan"), 3)] \
-        == ["57.6", "0.00862", "1350", "1000", "4", "–", "–", "3"]
+    """Cells go through the one formatter, as the quantity their column's title names."""
+    cells = [fmt(57.57143, "t [s]"), fmt(0.00862, "rise [s]"), fmt(1349.6, "mean [us]"),
+             fmt(1101.0, "min [us]"), fmt(16.27, "RMSE [deg]"), fmt(0.1234, "RMSE [m]"),
+             fmt(None, "max [us]"), fmt(float("nan")), fmt(3, "count")]
+    assert cells == ["57.6", "0.009", "1350", "1101", "16.3", "0.123", "-", "-", "3"]
 
 
 def test_page_escapes_text_and_embeds_the_figure_arrays():
@@ -46,7 +49,7 @@ def test_page_escapes_text_and_embeds_the_figure_arrays():
         "blocks": [{"table": {"head": ["k", "v"], "rows": [["<i>", 1.23456]], "left": 1}},
                    {"plot": "att"}]})
     assert "<title>a &lt;b&gt; &amp; c</title>" in page and "<td class=\"l\">&lt;i&gt;</td>" \
-        in page and "<td>1.23</td>" in page
+        in page and "<td>1.235</td>" in page
     spec = json.loads(re.search(r'id="tiltquad-figures">(.*?)</script>', page, re.S).group(1))
     tr = spec["att"]["panels"][0]["traces"][0]
     y = np.frombuffer(base64.b64decode(tr["y"]), dtype="<f4")

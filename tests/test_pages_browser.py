@@ -252,7 +252,7 @@ def test_mcap_report_page_of_a_simulated_roll_step(chromium, tmp_path, artefacts
     (step,) = seen["figures"]["steps"]
     assert step["x_start"] == pytest.approx(-0.5, abs=0.02)
     steps = [t for t in seen["tables"] if "overshoot [%]" in t[0]]
-    assert steps[0][1][:4] == ["roll", "0.5", "0", "10"]     # at 0.5 s from 0 to 10 deg
+    assert steps[0][1][:4] == ["roll", "0.500", "0.00", "10.0"]  # at 0.5 s from 0 to 10 deg
 
 
 def test_batch_index_page(chromium, shared_logs, tmp_path, artefacts):
@@ -269,7 +269,7 @@ def test_batch_index_page(chromium, shared_logs, tmp_path, artefacts):
     assert number(table[1][2]) == pytest.approx((u.last_timestamp - u.start_timestamp) / 1e6,
                                                 rel=5e-3)
     m = json.loads((tmp_path / "pyulog__sample_px4_events_ulg" / "metrics.json").read_text())
-    assert number(table[1][3]) == pytest.approx(m["attitude"]["roll"]["rmse_deg"], rel=5e-3)
+    assert number(table[1][3]) == pytest.approx(m["attitude"]["roll"]["rmse_deg"], abs=5e-3)
 
 
 def test_compare_page(chromium, shared_logs, tmp_path, artefacts):

@@ -41,10 +41,17 @@ _SUFFIXES = (("_deg_s", "deg_s"), ("_us", "us"), ("_deg", "deg"), ("_pct", "pct"
              ("correlation", "ratio"), ("ratio", "ratio"))
 
 
+#: a table title's unit in brackets (``"mean [us]"``) and the quantity it names
+_BRACKETS = {"us": "us", "s": "s", "deg": "deg", "deg/s": "deg_s", "m": "m", "%": "pct",
+             "hz": "hz"}
+
+
 def kind_of(key: str) -> str:
-    """The quantity a metrics key names by its suffix (``"mean_us"`` -> ``"us"``), ``""``
-    when it names none."""
-    k = key.lower()
+    """The quantity a metrics key names by its suffix (``"mean_us"`` -> ``"us"``) or a table
+    title by its unit in brackets (``"rise [s]"`` -> ``"s"``), ``""`` when it names none."""
+    k = key.lower().strip()
+    if k.endswith("]") and "[" in k:
+        return _BRACKETS.get(k[k.rindex("[") + 1:-1].strip(), "")
     for suffix, kind in _SUFFIXES:
         if k.endswith(suffix):
             return kind

@@ -4,23 +4,17 @@ from __future__ import annotations
 
 import functools
 import html
-import math
 from typing import Any
+
+from tiltquad_px4.formatting import format_value, kind_of
 
 __all__ = ["fmt", "preload", "render_page"]
 
 
-def fmt(v: Any, digits: int = 3) -> str:
-    """A table cell: floats to ``digits`` significant digits (whole numbers from
-    ``10**digits`` on, never an exponent there), missing values as a dash."""
-    if v is None:
-        return "–"
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            return "–"
-        text = f"{v:.{digits}g}"
-        return f"{v:.0f}" if "e+" in text else text
-    return str(v)
+def fmt(v: Any, title: str = "") -> str:
+    """A table cell through the one number formatter, as the quantity its column's title
+    names (:func:`tiltquad_px4.formatting.kind_of`)."""
+    return format_value(v, kind_of(title))
 
 
 @functools.lru_cache(maxsize=1)
