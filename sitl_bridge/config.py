@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 
 from tiltquad_px4.errors import UserError
@@ -12,6 +13,14 @@ __all__ = ["LISBON_LAB", "BridgeConfig", "Home", "check_number", "check_new_file
 
 #: the thesis' laboratory, IST Lisbon (latitude N, longitude E, altitude m AMSL, approximate)
 LISBON_LAB = (38.737, -9.139, 100.0)
+
+#: the command-line option of each :class:`BridgeConfig` field (errors name both)
+OPTIONS = {"host": "--host", "port": "--port", "instance": "--instance",
+           "sensor_rate_hz": "--rate", "plant_dt": "--plant-dt", "speed": "--speed",
+           "stall_timeout_s": "--stall-timeout", "stall_action": "--stall-action",
+           "on_disconnect": "--on-disconnect", "duration_s": "--duration", "seed": "--seed",
+           "gps_rate_hz": "--gps-rate", "gps_correlation_time_s": "--gps-correlation-time",
+           "bad_controls": "--bad-controls", "record_every": "--record-every"}
 
 
 def check_number(option: str, value: float | None, *, above: float | None = None,
@@ -38,6 +47,9 @@ def check_new_file(option: str, path: str) -> None:
         raise UserError(f"{option} {path}: the folder {folder} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise UserError(f"{option} {path}: the folder {folder} is not writable")
+
+#: an IPv4 address or a host name (RFC 1123 letters, digits, hyphens and dots)
+_HOST = re.compile(r"[A-Za-z0-9][A-Za-z0-9.-]{0,252}")
 
 
 @dataclass(frozen=True)
@@ -164,7 +176,11 @@ class BridgeConfig:
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
-            raise UserError(f"bridge option {name}: {why}")
+            option = OPTIONS.get(name)
+            if option is None:
+                raise UserError(f"bridge option {name}: {why}")
+            same = option.lstrip("-").replace("-", "_") == name
+            raise UserError(f"{option}: {why}" if same else f"{option} ({name}): {why}")
 
         for name in ("sensor_rate_hz", "plant_dt", "speed", "free_run_speed", "free_run_max_s",
                      "stall_timeout_s", "gps_correlation_time_s", "gps_fix_delay_s"):
@@ -174,6 +190,10 @@ class BridgeConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 bad(name, f"{value} is not a finite number > 0")
+        if not _HOST.fullmatch(self.host):
+            bad("host", f"{self.host!r} is not an IPv4 address or host name (e.g. 127.0.0.1)")
+        if not 0 <= self.seed <= 2**32 - 1:
+            bad("seed", f"{self.seed} is outside 0..{2**32 - 1}")
         if not 0 <= self.instance <= 100:
             bad("instance", f"{self.instance} is outside 0..100")
         if self.port == 0:
@@ -187,7 +207,7 @@ class BridgeConfig:
         n = self.sensor_period_s / self.plant_dt
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
             bad("sensor_rate_hz", f"sensor period {self.sensor_period_s * 1e3:g} ms is not a "
-                f"whole number of plant steps of {self.plant_dt * 1e3:g} ms")
+                f"whole number of plant steps of {self.plant_dt * 1e3:g} ms (--plant-dt)")
         if abs(self.sensor_period_s * 1e6 - round(self.sensor_period_s * 1e6)) > 1e-6:
             bad("sensor_rate_hz", "sensor period must be a whole number of microseconds")
         if self.speed < 0:

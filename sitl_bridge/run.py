@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from sitl_bridge import px4run
-from sitl_bridge.config import Home, check_number
+from sitl_bridge.config import BridgeConfig, Home, check_number
 from sitl_bridge.flight_thread import FlightThread
 from sitl_bridge.maneuvers import get_maneuver
 from tiltquad_px4.errors import UserError
@@ -80,16 +80,19 @@ class RunOptions:
     report: bool = True
 
     def __post_init__(self) -> None:
-        check_number("--rate", self.sensor_rate_hz, above=0)
-        check_number("--plant-dt", self.plant_dt, above=0)
-        check_number("--speed", self.speed, at_least=0)
-        check_number("--stall-timeout", self.stall_timeout_s, above=0)
-        check_number("--gps-correlation-time", self.gps_correlation_time_s, at_least=0)
         check_number("--timeout", self.timeout_s, above=0)
         if not 0 <= self.instance <= 9:
             raise UserError("--instance: 0..9 for 'sitl run'")
-        if self.home is not None:
-            Home.parse(self.home)
+        self.bridge_config()
+
+    def bridge_config(self) -> BridgeConfig:
+        """The bridge's parameters these options give: the bridge's own checks, made here
+        before anything starts (:class:`UserError` naming the option)."""
+        return BridgeConfig(
+            instance=self.instance, seed=self.seed, sensor_rate_hz=self.sensor_rate_hz,
+            plant_dt=self.plant_dt, speed=self.speed, stall_timeout_s=self.stall_timeout_s,
+            gps_correlation_time_s=self.gps_correlation_time_s,
+            home=Home() if self.home is None else Home.parse(self.home))
 
     def argv(self) -> list[str]:
         """The ``sitl run`` words that give these options (the run in a namespace)."""
@@ -132,12 +135,8 @@ def run_sitl(opts: RunOptions, progress: Callable[[str], None] | None = None) ->
     say = progress or (lambda m: None)
     t0 = time.monotonic()
     build = px4run.Px4Build.locate(opts.px4)
-    airframe = px4run.Airframe.read(opts.airframe) if opts.airframe else None
+    airframe = _check_files(opts)
     get_maneuver(opts.maneuver)
-    if airframe is None:               # its airframe is generated: a bad vehicle fails here
-        from tiltquad_px4.model.vehicle import load_vehicle
-
-        load_vehicle(opts.vehicle)
     _output_folder(opts.out)
     if opts.netns and os.environ.get(px4run.NETNS_ENV) != "1":
         ok, prefix, why = px4run.netns_available()
@@ -149,13 +148,31 @@ def run_sitl(opts: RunOptions, progress: Callable[[str], None] | None = None) ->
     return _Run(opts, build, airframe, say, t0).run()
 
 
+def _check_files(opts: RunOptions) -> px4run.Airframe | None:
+    """Read the vehicle, the airframe, the output map and the mixers as the bridge and PX4
+    will (:class:`UserError` naming the file or option); returns the airframe."""
+    from sitl_bridge.outputs import OutputMap
+    from tiltquad_px4.model.vehicle import load_vehicle
+    from tiltquad_px4.px4.mixer_file import read_mixer_file
+
+    vehicle = load_vehicle(opts.vehicle)
+    airframe = px4run.Airframe.read(opts.airframe) if opts.airframe else None
+    if opts.channel_map is not None:
+        OutputMap.parse(opts.channel_map, vehicle.n_motors, vehicle.n_servos)
+    elif airframe is not None:
+        OutputMap.from_airframe(airframe.path, vehicle.n_motors, vehicle.n_servos)
+    for mixer in opts.mixers:
+        read_mixer_file(mixer)
+    return airframe
+
+
 def _output_folder(out: str) -> Path:
     """Make the output folder; UserError naming ``--out`` when it cannot be written."""
     path = Path(out)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UserError(f"--out {out}: cannot create the folder: "
+        raise UserError(f"--out {out}: cannot create the folder {exc.filename}: "
                         f"{exc.strerror or exc}") from exc
     if not os.access(path, os.W_OK | os.X_OK):
         raise UserError(f"--out {out}: the folder is not writable")

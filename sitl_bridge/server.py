@@ -121,13 +121,15 @@ class Bridge:
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             srv.bind((cfg.host, cfg.tcp_port))
-        except OSError as exc:
+        except (OSError, UnicodeError) as exc:      # UnicodeError: not a host name (idna)
             srv.close()
-            if exc.errno == errno.EADDRINUSE:
+            if getattr(exc, "errno", None) == errno.EADDRINUSE:
                 raise UserError(
                     f"{cfg.host}:{cfg.tcp_port}: TCP port already in use (another simulator "
                     f"or bridge?); stop it or choose another --port/--instance") from exc
-            raise UserError(f"{cfg.host}:{cfg.tcp_port}: cannot listen: {exc.strerror}") from exc
+            why = getattr(exc, "strerror", None) or exc
+            raise UserError(f"--host {cfg.host!r}: cannot listen on TCP port {cfg.tcp_port}: "
+                            f"{why}") from exc
         srv.listen(1)
         self._server = srv
         return srv.getsockname()[:2]

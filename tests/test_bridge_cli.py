@@ -40,22 +40,33 @@ def test_help_names_the_files_and_when_simulated_time_starts(capsys):
     assert "simulated time starts when PX4 connects" in " ".join(capsys.readouterr().out.split())
 
 
+def exit_status(argv: list[str]) -> int:
+    """``main(argv)``'s exit status, a refusal by argparse (SystemExit) included."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
 def test_bridge_rejects_a_negative_gps_correlation_time(capsys):
-    assert main(["sitl", "bridge", "--gps-correlation-time", "-5", "--port", "0"]) == 2
+    assert exit_status(["sitl", "bridge", "--gps-correlation-time", "-5", "--port", "0"]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        "tiltquad-px4: error: --gps-correlation-time -5: must be >= 0"]
+        "tiltquad-px4 sitl bridge: error: argument --gps-correlation-time: expected a number "
+        ">= 0, got '-5' (see tiltquad-px4 sitl bridge --help)"]
 
 
 @pytest.mark.parametrize("option", ["--rate", "--duration"])
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "0", "-4"])
 def test_bridge_refuses_bad_numbers_at_start(option, value, capsys):
     """Refused before listening (an accepted value would wait 1 s for PX4 and exit 1)."""
-    code = main(["sitl", "bridge", f"{option}={value}", "--port", "0", "--no-record",
-                 "--accept-timeout", "1"])
+    code = exit_status(["sitl", "bridge", f"{option}={value}", "--port", "0", "--no-record",
+                        "--accept-timeout", "1"])
     err = capsys.readouterr().err.splitlines()
     assert code == 2 and len(err) == 1, err
-    assert err[0].startswith(f"tiltquad-px4: error: {option} ")
-    assert ("not a finite number" if "n" in value else "must be > 0") in err[0]
+    assert err[0].startswith(f"tiltquad-px4 sitl bridge: error: argument {option}: ")
+    want = {"--rate": "a number >= 1 and <= 10000", "--duration": "a number > 0 and <= 1e+06"}
+    assert ("is not a finite number" if "n" in value else f"expected {want[option]}, got") \
+        in err[0]
 
 
 def test_bridge_refuses_a_binary_airframe_and_an_unwritable_recording(tmp_path, capsys):
@@ -98,7 +109,8 @@ def test_sitl_run_refuses_bad_numbers_before_starting(tmp_path, words):
     r = sitl_run(tmp_path, "--px4", str(build), "--out", "o", *words)
     err = r.stderr.splitlines()
     assert r.returncode == 2 and len(err) == 1, r.stderr
-    assert err[0].startswith("tiltquad-px4: error: --")
+    assert err[0].startswith(("tiltquad-px4: error: --", "tiltquad-px4 sitl run: error: "
+                              f"argument {words[0]}: "))
     assert words[0] in err[0] or "latitude nan" in err[0]
     assert not (tmp_path / "o").exists()           # nothing started, nothing written
 

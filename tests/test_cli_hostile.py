@@ -46,6 +46,7 @@ class Num:
     lo: float | None = None
     hi: float | None = None
     integer: bool = False
+    tried: float | None = None     # valid values above it are not tried: they wait that long
 
 
 @dataclass(frozen=True)
@@ -116,7 +117,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
          "--free-run": FLAG, "--stall-action": CHOICE, "--on-disconnect": CHOICE,
          "--duration": Num(0, 1e6), "--record": OUT, "--no-record": FLAG,
          "--record-every": Num(1, None, True), "--bad-controls": CHOICE, "--gps-rate": Num(0, 1e4),
-         "--no-noise": FLAG, "--accept-timeout": Num(0, 1), "--summary": OUT,
+         "--no-noise": FLAG, "--accept-timeout": Num(0, tried=1.0), "--summary": OUT,
          "--ready-file": OUT},
         ok=(0, 1), examples=6, seconds=5.0, drop={"--record": ("--no-record",)}),
     ("sitl", "run"): Command(
@@ -146,27 +147,6 @@ COMMANDS: dict[tuple[str, ...], Command] = {
 #: cases that fail today, to be fixed in the sitl, log and demo commands' own modules:
 #: (command words, options) -> (reason, run); ``run=False`` where a failure starts a long run
 FAILING_TODAY = [
-    (("sitl", "bridge"), ("--gps-correlation-time", "--instance", "--port", "--stall-timeout",
-                          "--duration"), "the bridge's error names its field, not the option",
-     True),
-    (("sitl", "bridge"), ("--seed", "--gps-rate"), "a negative value is accepted", True),
-    (("sitl", "bridge"), ("--speed",), "inf accepted; a negative one named by its field", True),
-    (("sitl", "bridge"), ("--rate", "--plant-dt"), "nan: ValueError traceback", True),
-    (("sitl", "bridge"), ("--host",), "a bad host: the error names no option", True),
-    (("sitl", "bridge"), ("--airframe",), "a binary airframe: UnicodeDecodeError traceback",
-     True),
-    (("sitl", "bridge"), ("--accept-timeout",), "nan waits for ever", False),
-    (("sitl", "bridge"), ("--summary", "--ready-file"), "an unwritable file: the error names "
-     "no file", True),
-    (("sitl", "run"), ("--seed", "--home", "--speed", "--gps-correlation-time", "--rate",
-                       "--plant-dt", "--stall-timeout", "--channel-map"),
-     "checked only in the bridge subprocess: 'the bridge did not start' names no option", False),
-    (("sitl", "run"), ("--timeout",), "nan, 0 and negative limits are not refused", False),
-    (("sitl", "run"), ("--airframe", "--mixer"), "a hostile file is not refused before the run",
-     False),
-    (("sitl", "run"), ("--out",), "an empty --out is not refused before the run", False),
-    (("demo",), ("--out",), "an empty --out is not refused: the demo starts", False),
-    (("demo",), ("--seeds",), "no upper bound: a huge --seeds starts an endless demo", False),
     (("log", "report"), ("files",), "an empty word reads as '.', the error names no file", True),
     (("log", "info"), ("file",), "an empty word reads as '.', the error names no file", True),
     (("log", "export"), ("file",), "an empty word reads as '.', the error names no file", True),
@@ -275,7 +255,13 @@ def hostile_numbers(kind: Num, hostile_only: bool):
         return st.sampled_from([v for v in special if outside(kind, v) or not parses(kind, v)])
     anything = st.one_of(st.floats().map(repr), st.integers(-(2**70), 2**70).map(str),
                          st.sampled_from(["0", "-0", "1", "-1", "-6.4e-05", "2", "100"]))
-    return st.one_of(st.sampled_from(special), anything)
+    return st.one_of(st.sampled_from(special), anything).filter(lambda v: not waits(kind, v))
+
+
+def waits(kind: Num, value: str) -> bool:
+    """Whether ``value`` is a valid number above ``kind.tried`` (a wait that long)."""
+    return kind.tried is not None and parses(kind, value) and not outside(kind, value) \
+        and float(value) > kind.tried
 
 
 TEXTS = st.one_of(st.sampled_from(JUNK),

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option, number, output_folder
 from tiltquad_px4.errors import UserError
 
 
@@ -18,22 +19,25 @@ def register(sub: Any) -> None:
                     "generated mixer, and write MCAP "
                     "files, PNG plots, index.html, table.md (thesis target / thesis result / "
                     "ours) and summary.json into the output folder.")
-    p.add_argument("--out", default="tiltquad-demo", metavar="DIR",
+    p.add_argument("--out", default="tiltquad-demo", metavar="DIR", type=output_folder,
                    help="output folder (default ./tiltquad-demo)")
     add_vehicle_option(p)
-    p.add_argument("--seeds", type=int, default=10,
-                   help="seeds of the estimation scenario for tables 4.2/4.3 (default 10)")
-    p.add_argument("--jobs", type=int, default=2, help="parallel simulator processes (default 2)")
+    p.add_argument("--seeds", type=number(1, 1000, integer=True), default=10,
+                   help="seeds of the estimation scenario for tables 4.2/4.3, 1..1000 "
+                        "(default 10)")
+    p.add_argument("--jobs", type=number(1, integer=True), default=2,
+                   help="parallel simulator processes (default 2)")
     p.set_defaults(func=cmd_demo)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from tiltquad_px4.sim.demo import run_demo, table_markdown
 
-    if args.seeds < 1:
-        raise UserError(f"--seeds: must be >= 1, got {args.seeds}")
-    if args.jobs < 1:
-        raise UserError(f"--jobs: must be >= 1, got {args.jobs}")
+    try:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {args.out}: cannot create the folder {exc.filename}: "
+                        f"{exc.strerror or exc}") from None
     summary = run_demo(args.out, args.vehicle, seeds=args.seeds, jobs=args.jobs)
     print(table_markdown(summary["table"]))
     for r in summary["table"]:

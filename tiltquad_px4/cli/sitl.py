@@ -16,7 +16,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.cli import add_vehicle_option, number, output_folder, path_word
+
+#: ``--seed``: numpy's legacy seeds are 32-bit
+SEED = number(0, 2**32 - 1, integer=True)
 
 
 def _say(msg: str) -> None:
@@ -25,23 +28,24 @@ def _say(msg: str) -> None:
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     add_vehicle_option(p)
-    p.add_argument("--instance", type=int, default=0,
+    p.add_argument("--instance", type=number(0, 9, integer=True), default=0,
                    help="PX4 instance: TCP port 4560+N, MAV_SYS_ID N+1 (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    p.add_argument("--seed", type=SEED, default=0,
+                   help="sensor noise seed, 0..4294967295 (default 0)")
     p.add_argument("--home", default=None, metavar="LAT,LON[,ALT]",
                    help="home position, deg and m AMSL (default: the thesis' lab in Lisbon, "
                         "38.737,-9.139,100)")
-    p.add_argument("--speed", type=float, default=None,
+    p.add_argument("--speed", type=number(0), default=None,
                    help="real-time factor cap (0 = as fast as PX4 goes; default 1 for "
                         "'bridge', 0 for 'run')")
-    p.add_argument("--gps-correlation-time", type=float, default=30.0, metavar="S",
+    p.add_argument("--gps-correlation-time", type=number(0), default=30.0, metavar="S",
                    help="correlation time of the simulated GPS position error in s (default "
                         "30, as jMAVSim; 0 = white noise)")
-    p.add_argument("--rate", type=float, default=250.0,
+    p.add_argument("--rate", type=number(1, 1e4), default=250.0,
                    help="HIL_SENSOR (IMU) rate in Hz (default 250, what PX4 expects)")
-    p.add_argument("--plant-dt", type=float, default=0.001,
+    p.add_argument("--plant-dt", type=number(1e-6, 0.1), default=0.001,
                    help="internal plant step in s (default 0.001)")
-    p.add_argument("--stall-timeout", type=float, default=10.0,
+    p.add_argument("--stall-timeout", type=number(1e-3), default=10.0,
                    help="wall seconds without a due HIL_ACTUATOR_CONTROLS before a lockstep "
                         "stall is reported (default 10)")
     p.add_argument("--channel-map", default=None, metavar="C1,C2,...",
@@ -65,8 +69,9 @@ def _add_bridge(ssub: Any) -> None:
                         "to; lockstep by default. Ctrl-C stops it and closes the recording.")
     _add_common(p)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=4560, help="base TCP port (default 4560)")
-    p.add_argument("--airframe", default=None, metavar="FILE",
+    p.add_argument("--port", type=number(0, 65535, integer=True), default=4560,
+                   help="base TCP port (default 4560)")
+    p.add_argument("--airframe", default=None, metavar="FILE", type=path_word("an airframe file"),
                    help="PX4 airframe file to read the output map from (PWM_MAIN_FUNCn, or "
                         "'set MIXER' for legacy PX4)")
     p.add_argument("--free-run", action="store_true",
@@ -77,21 +82,21 @@ def _add_bridge(ssub: Any) -> None:
                         "free-run until PX4 answers")
     p.add_argument("--on-disconnect", choices=("exit", "wait"), default="exit",
                    help="when PX4 disconnects: exit (default) or wait for a new connection")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=number(0, 1e6, above=True), default=None,
                    help="stop after this many simulated seconds (simulated time starts when "
                         "PX4 connects)")
     p.add_argument("--record", default=None, metavar="FILE",
                    help="MCAP recording (default: bridge-YYYYmmdd-HHMMSS.mcap here)")
     p.add_argument("--no-record", action="store_true", help="do not record")
-    p.add_argument("--record-every", type=int, default=1,
+    p.add_argument("--record-every", type=number(1, integer=True), default=1,
                    help="record the state/sensor channels every N-th step (default 1)")
     p.add_argument("--bad-controls", choices=("clamp", "reject"), default="clamp",
                    help="NaN/out-of-range controls: clamp (default) or reject the message")
-    p.add_argument("--gps-rate", type=float, default=None,
+    p.add_argument("--gps-rate", type=number(0, 1e4, above=True), default=None,
                    help="HIL_GPS rate in Hz (default: the vehicle's GPS rate)")
     p.add_argument("--no-noise", action="store_true",
                    help="noise-free sensors (PX4 rejects them as stale: for tests only)")
-    p.add_argument("--accept-timeout", type=float, default=None,
+    p.add_argument("--accept-timeout", type=number(0, above=True), default=None,
                    help="give up when PX4 has not connected within this many seconds")
     p.add_argument("--summary", default=None, metavar="FILE",
                    help="write a JSON summary of the sessions to FILE")
@@ -130,23 +135,24 @@ def _add_run(ssub: Any) -> None:
     p.add_argument("--px4", required=True, metavar="PATH",
                    help="PX4 SITL build folder (e.g. PX4-Autopilot/build/px4_sitl_default) "
                         "or its bin/px4")
-    p.add_argument("--airframe", default=None, metavar="FILE",
+    p.add_argument("--airframe", default=None, metavar="FILE", type=path_word("an airframe file"),
                    help="generated airframe NNNNN_model to install for PX4 (also gives the "
                         "output map; default: generate --vehicle's SITL airframe for the "
                         "build, legacy when it has etc/mixers/, into DIR/airframe/)")
     p.add_argument("--mixer", action="append", default=[], metavar="FILE",
+                   type=path_word("a mixer file"),
                    help="legacy PX4: the mixer file the airframe's MIXER names "
                         "(NAME.main.mix; default: next to the airframe); repeatable")
     p.add_argument("--maneuver", default="flight-test", choices=list(MANEUVERS),
                    help="manoeuvre to fly (default flight-test)")
-    p.add_argument("--out", default="sitl-out", metavar="DIR",
+    p.add_argument("--out", default="sitl-out", metavar="DIR", type=output_folder,
                    help="output folder (default sitl-out)")
     p.add_argument("--client", choices=("auto", "mavsdk", "pymavlink"), default="auto",
                    help="MAVLink client of the flight script: MAVSDK (mavsdk-grpc, extra "
                         "'sitl') or pymavlink; auto = MAVSDK when installed")
     p.add_argument("--no-netns", action="store_true",
                    help="do not use a private network namespace")
-    p.add_argument("--timeout", type=float, default=600.0,
+    p.add_argument("--timeout", type=number(1), default=600.0,
                    help="wall-clock limit of the whole run in s (default 600)")
     p.add_argument("--keep-workdir", action="store_true",
                    help="keep PX4's temporary working folder")
@@ -169,18 +175,10 @@ def _output_map(args, vehicle):
 
 
 def _check_bridge_options(args) -> None:
-    """Refuse bad numbers and an unwritable recording at start (before PX4 connects)."""
-    from sitl_bridge.config import check_new_file, check_number
+    """Refuse an unwritable recording or summary at start (before PX4 connects); the
+    numbers are checked by their argparse types."""
+    from sitl_bridge.config import check_new_file
 
-    for option, value, low in (("--rate", args.rate, "above"), ("--plant-dt", args.plant_dt,
-                               "above"), ("--duration", args.duration, "above"),
-                               ("--gps-rate", args.gps_rate, "above"),
-                               ("--stall-timeout", args.stall_timeout, "above"),
-                               ("--accept-timeout", args.accept_timeout, "above"),
-                               ("--speed", args.speed, "at_least"),
-                               ("--gps-correlation-time", args.gps_correlation_time,
-                                "at_least")):
-        check_number(option, value, **{low: 0.0})
     for option, path in (("--record", _record_path(args)),
                          ("--summary", args.summary), ("--ready-file", args.ready_file)):
         if path is not None:
