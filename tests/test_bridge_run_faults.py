@@ -120,3 +120,21 @@ def test_console_tail_drops_px4_colour_codes(tmp_path):
     assert console_tail(log) == ["INFO  [commander] Ready for takeoff!",
                                  "ERROR [simulator] failed"]
     assert console_tail(log, errors=True) == ["ERROR [simulator] failed"]
+
+
+def test_a_failed_flight_from_a_relative_build_path_is_one_outcome(tmp_path):
+    """``--px4`` relative to the current folder; outputs swapped with the servos
+    (``--channel-map``): the motors never lift the vehicle, the take-off fails on its
+    simulated-time bound.  The run says so once, exits 1, and does not also say it was
+    interrupted."""
+    fake_build(tmp_path / "rel" / "build")
+    r = sitl_run(tmp_path, "--px4", "rel/build", "--airframe", str(MODERN), "--maneuver",
+                 "hover", "--out", "o", "--client", "pymavlink", "--no-netns", "--no-report",
+                 "--channel-map", "4,5,6,7,0,1,2,3", "--timeout", "90")
+    assert r.returncode == 1, r.stderr
+    record = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert record["outcome"].startswith("flight failed: take-off: not within")
+    assert record["px4"] == str(tmp_path / "rel" / "build" / "bin" / "px4")
+    assert r.stderr.count("flight failed") == 1
+    assert "interrupted" not in r.stderr and "Traceback" not in r.stderr
+    assert record["files"] and all((tmp_path / f).is_file() for f in record["files"])
