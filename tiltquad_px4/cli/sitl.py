@@ -83,8 +83,8 @@ def _add_bridge(ssub: Any) -> None:
     p.add_argument("--on-disconnect", choices=("exit", "wait"), default="exit",
                    help="when PX4 disconnects: exit (default) or wait for a new connection")
     p.add_argument("--duration", type=number(0, 1e6, above=True), default=None,
-                   help="stop after this many simulated seconds (simulated time starts when "
-                        "PX4 connects)")
+                   help="stop after this many simulated seconds, at most 1e6 (simulated time "
+                        "starts when PX4 connects)")
     p.add_argument("--record", default=None, metavar="FILE",
                    help="MCAP recording (default: bridge-YYYYmmdd-HHMMSS.mcap here)")
     p.add_argument("--no-record", action="store_true", help="do not record")
@@ -167,7 +167,7 @@ def _output_map(args, vehicle):
     from sitl_bridge.outputs import OutputMap
 
     era = "legacy" if args.legacy else "modern"
-    if args.channel_map:
+    if args.channel_map is not None:
         return OutputMap.parse(args.channel_map, vehicle.n_motors, vehicle.n_servos, era)
     if getattr(args, "airframe", None):
         return OutputMap.from_airframe(args.airframe, vehicle.n_motors, vehicle.n_servos)
