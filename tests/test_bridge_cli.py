@@ -8,7 +8,7 @@ import socket
 
 import pytest
 
-from tests.px4_standin.harness import fake_build, sitl_run
+from tests.px4_standin.harness import REPO, fake_build, sitl_run
 from tiltquad_px4.cli import main
 
 
@@ -184,3 +184,30 @@ def test_ctrl_c_closes_the_recording(tmp_path):
     assert "Traceback" not in err
     r = read_recording(rec)
     assert len(r["/truth/state"]["t"]) >= 190          # all but the step being written
+
+
+@pytest.mark.parametrize("words, named", [
+    (["--rate", "300"], "--rate (sensor_rate_hz): sensor period 3.33333 ms is not a whole "
+                        "number of plant steps of 1 ms (--plant-dt)"),
+    (["--plant-dt", "0.003"], "(--plant-dt)"),
+    (["--channel-map", "0,1"], "--channel-map: needs 8 channels"),
+    (["--seed", "-1"], "argument --seed: expected an integer >= 0 and <= 4294967295"),
+    (["--mixer", "{readme}"], "README.md:"),
+])
+def test_sitl_run_checks_what_the_bridge_checks_before_starting(tmp_path, words, named):
+    """What the bridge would refuse is refused by ``sitl run`` itself, naming the option or
+    the file, before PX4, the bridge or the output folder exist."""
+    build = fake_build(tmp_path / "build")
+    words = [w.replace("{readme}", str(REPO / "README.md")) for w in words]
+    r = sitl_run(tmp_path, "--px4", str(build), "--out", "o", "--no-netns", *words)
+    err = r.stderr.splitlines()
+    assert r.returncode == 2 and len(err) == 1 and named in err[0], r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("host", ["a b", "", "\u00e9\u00e9", "x" * 300])
+def test_bridge_refuses_a_host_that_is_no_address(host, capsys):
+    code = exit_status(["sitl", "bridge", "--host", host, "--port", "0", "--no-record",
+                        "--accept-timeout", "0.1"])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("tiltquad-px4: error: --host"), err
