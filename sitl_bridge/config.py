@@ -15,7 +15,7 @@ __all__ = ["LISBON_LAB", "BridgeConfig", "Home", "check_number", "check_new_file
 LISBON_LAB = (38.737, -9.139, 100.0)
 
 #: the command-line option of each :class:`BridgeConfig` field (errors name both)
-OPTIONS = {"host": "--host", "port": "--port", "instance": "--instance",
+_OPTIONS = {"host": "--host", "port": "--port", "instance": "--instance",
            "sensor_rate_hz": "--rate", "plant_dt": "--plant-dt", "speed": "--speed",
            "stall_timeout_s": "--stall-timeout", "stall_action": "--stall-action",
            "on_disconnect": "--on-disconnect", "duration_s": "--duration", "seed": "--seed",
@@ -47,6 +47,7 @@ def check_new_file(option: str, path: str) -> None:
         raise UserError(f"{option} {path}: the folder {folder} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise UserError(f"{option} {path}: the folder {folder} is not writable")
+
 
 #: an IPv4 address or a host name (RFC 1123 letters, digits, hyphens and dots)
 _HOST = re.compile(r"[A-Za-z0-9][A-Za-z0-9.-]{0,252}")
@@ -176,7 +177,7 @@ class BridgeConfig:
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
-            option = OPTIONS.get(name)
+            option = _OPTIONS.get(name)
             if option is None:
                 raise UserError(f"bridge option {name}: {why}")
             same = option.lstrip("-").replace("-", "_") == name
