@@ -133,7 +133,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
     ("log", "info"): Command(("log", "info", "{file}"), {"file": IN, "--json": FLAG}),
     ("log", "report"): Command(
         ("log", "report", "{files}", "--out", "{out}", "--no-plots"),
-        {"files": IN, "--out": OUT, "--jobs": Num(1, None, True), "--no-plots": FLAG,
+        {"files": IN, "--out": OUT, "--jobs": Num(1, 64, True), "--no-plots": FLAG, "--png": FLAG,
          "--attitude": CHOICE, "--strict": FLAG, "--tiltquad": FLAG, "--generic": FLAG},
         examples=6),
     ("log", "compare"): Command(
@@ -144,16 +144,9 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         {"file": IN, "--to": CHOICE, "--out": OUT}, examples=8),
 }
 
-#: cases that fail today, to be fixed in the sitl, log and demo commands' own modules:
+#: cases known to fail, each to be fixed in its command's own module (none today):
 #: (command words, options) -> (reason, run); ``run=False`` where a failure starts a long run
-FAILING_TODAY = [
-    (("log", "report"), ("files",), "an empty word reads as '.', the error names no file", True),
-    (("log", "info"), ("file",), "an empty word reads as '.', the error names no file", True),
-    (("log", "export"), ("file",), "an empty word reads as '.', the error names no file", True),
-    (("log", "compare"), ("a", "b"), "an empty word reads as '.', the error names no file", True),
-    (("log", "report"), ("--jobs",), "0 and negative accepted for a single log", True),
-    (("log", "compare"), ("--json",), "an empty --json: '.: cannot write' names no option", True),
-]
+FAILING_TODAY: list[tuple[tuple[str, ...], tuple[str, ...], str, bool]] = []
 XFAIL = {path + (option,): (why, run) for path, options, why, run in FAILING_TODAY
          for option in options}
 
@@ -490,10 +483,8 @@ KNOWN = [
     (["control", "design", "--vehicle", "{folder}"], "is a folder"),
     (["demo", "--out", "{existing}"], "existing-file"),
     (["demo", "--out", PROC_OUT], str(Path(PROC_OUT).parent)),
-    pytest.param(["log", "report", "{mcap}", "--out", "{out}", "--jobs", "0"], "--jobs",
-                 marks=pytest.mark.xfail(strict=False, reason="one log: --jobs unchecked")),
-    pytest.param(["log", "report", "{mcap}", "--out", "{out}", "--jobs", "-2"], "--jobs",
-                 marks=pytest.mark.xfail(strict=False, reason="one log: --jobs unchecked")),
+    (["log", "report", "{mcap}", "--out", "{out}", "--jobs", "0"], "--jobs"),
+    (["log", "report", "{mcap}", "--out", "{out}", "--jobs", "-2"], "--jobs"),
 ]
 
 
@@ -542,18 +533,20 @@ def test_control_design_suggests_only_options_it_has(tmp_path):
         assert m.group(2) in option_names(parsers[command]), (m.group(0), res.err)
 
 
-def test_log_export_default_is_next_to_the_file(inputs, tmp_path, monkeypatch):
-    """``log export FILE --to csv`` without --out: FILE's folder, as its --help says; nothing
-    lands in the current folder."""
+def test_log_export_default_is_the_current_folder(inputs, tmp_path, monkeypatch):
+    """``log export FILE --to csv|mcap`` without --out: the current folder, named after FILE,
+    as its --help says; nothing lands beside FILE."""
     src = tmp_path / "logs"
     src.mkdir()
     shutil.copy(inputs["mcap"], src / "run.mcap")
     here = tmp_path / "here"
     here.mkdir()
     monkeypatch.chdir(here)
-    res = run_cli(["log", "export", str(src / "run.mcap"), "--to", "csv"], 60.0)
-    assert res.code == 0, res.err
-    assert "next to FILE" in option_names(dict(leaf_parsers(build_parser()))[
+    for to in ("csv", "mcap"):
+        res = run_cli(["log", "export", str(src / "run.mcap"), "--to", to], 60.0)
+        assert res.code == 0, res.err
+    assert "current folder" in option_names(dict(leaf_parsers(build_parser()))[
         ("log", "export")])["--out"].help
-    assert sorted(p.name for p in src.iterdir()) == ["run.mcap", "run_csv"]
-    assert any((src / "run_csv").glob("*.csv")) and not any(here.iterdir())
+    assert sorted(p.name for p in src.iterdir()) == ["run.mcap"]
+    assert sorted(p.name for p in here.iterdir()) == ["run.mcap", "run_csv"]
+    assert any((here / "run_csv").glob("*.csv"))

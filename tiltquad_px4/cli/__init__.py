@@ -18,6 +18,10 @@ from typing import Any
 from tiltquad_px4 import __version__
 from tiltquad_px4.errors import UserError
 
+__all__ = ["add_json_option", "add_vehicle_option", "build_parser", "command_group", "GROUPS",
+           "input_path", "main", "NEGATIVE_NUMBER", "number", "output_file", "output_folder",
+           "Parser", "path_word", "VEHICLE_HELP"]
+
 #: help of the ``--vehicle`` option
 VEHICLE_HELP = "built-in vehicle name (aliv3) or path to a vehicle TOML file (default: aliv3)"
 
@@ -96,6 +100,27 @@ def path_word(what: str) -> Callable[[str], str]:
         return text
 
     return parse
+
+
+def input_path(what: str) -> Callable[[str], Path]:
+    """An argparse ``type`` for a file or folder to read: an empty word is refused at once (it
+    would name the current folder); a missing path is left to the reader."""
+
+    def parse(text: str) -> Path:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"expected {what}, got an empty word")
+        return Path(text)
+
+    return parse
+
+
+def output_file(text: str) -> Path:
+    """An argparse ``type`` for a file to write: refused when empty or an existing folder."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a file, got an empty word")
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
+    return Path(text)
 
 
 def output_folder(text: str) -> str:

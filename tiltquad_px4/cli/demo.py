@@ -9,6 +9,8 @@ from typing import Any
 from tiltquad_px4.cli import add_vehicle_option, number, output_folder
 from tiltquad_px4.errors import UserError
 
+__all__ = ["cmd_demo", "register"]
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser(

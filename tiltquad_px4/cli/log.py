@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from tiltquad_px4.cli import command_group, input_path, number, output_file, path_word
 from tiltquad_px4.errors import UserError
 
 if TYPE_CHECKING:
@@ -26,10 +27,7 @@ __all__ = ["LOG_SUFFIXES", "ReportJob", "cmd_compare", "cmd_export", "cmd_info",
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``log`` command group."""
-    p = subparsers.add_parser("log", help="flight-log tools (PX4 ULog, MAVLink tlog, MCAP)",
-                              description="Flight-log tools: info, report, compare, export.")
-    sub = p.add_subparsers(dest="log_command", metavar="SUBCOMMAND")
-    sub.required = True
+    sub = command_group(subparsers, "log", "flight-log tools (PX4 ULog, MAVLink tlog, MCAP)")
     for add in (_add_info, _add_report, _add_compare, _add_export):
         add(sub)
 
@@ -39,7 +37,7 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
                        description="Show a log's format, software version, vehicle type, "
                                    "duration, integrity and topics/messages with counts and "
                                    "rates.")
-    q.add_argument("file", type=Path, metavar="FILE")
+    q.add_argument("file", type=path_word("a flight log"), metavar="FILE")
     q.add_argument("--json", action="store_true", help="print JSON instead of text")
     q.set_defaults(func=cmd_info)
 
@@ -49,10 +47,10 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
                        description="Analyse logs and write DIR/report.html (self-contained) and "
                                    "DIR/metrics.json; several files or a folder give one "
                                    "sub-folder per log plus DIR/index.html comparing them.")
-    r.add_argument("files", type=Path, nargs="+", metavar="FILE",
+    r.add_argument("files", type=input_path("a log file or folder"), nargs="+", metavar="FILE",
                    help="log files (.ulg, .tlog, .mcap) or folders holding them")
     r.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    r.add_argument("--jobs", type=int, default=None, metavar="N",
+    r.add_argument("--jobs", type=number(1, 64, integer=True), default=None, metavar="N",
                    help="worker processes for batches (default: the number of cores, at "
                         "most 2)")
     r.add_argument("--no-plots", action="store_true", help="tables only (faster)")
@@ -78,9 +76,10 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("compare", help="compare two logs (e.g. simulation against flight)",
                        description="Print the metrics of two logs side by side with their "
                                    "differences.")
-    c.add_argument("a", type=Path, metavar="A")
-    c.add_argument("b", type=Path, metavar="B")
-    c.add_argument("--json", type=Path, metavar="FILE", help="also write the comparison as JSON")
+    c.add_argument("a", type=input_path("a flight log"), metavar="A")
+    c.add_argument("b", type=input_path("a flight log"), metavar="B")
+    c.add_argument("--json", type=output_file, metavar="FILE",
+                   help="also write the comparison as JSON")
     c.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
                    help="for simulation recordings: the estimate (default) or the truth")
     c.add_argument("--out", type=Path, metavar="DIR",
@@ -93,10 +92,11 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("export", help="convert a log to MCAP or CSV",
                        description="Export a log to MCAP (JSON channels with JSON schemas that "
                                    "Foxglove plots) or to CSV files, one per signal.")
-    e.add_argument("file", type=Path, metavar="FILE")
+    e.add_argument("file", type=input_path("a flight log"), metavar="FILE")
     e.add_argument("--to", choices=("mcap", "csv"), required=True, help="output format")
     e.add_argument("--out", type=Path, metavar="PATH",
-                   help="output file (mcap) or folder (csv); default next to FILE")
+                   help="output file (mcap) or folder (csv); default in the current folder: "
+                        "NAME.mcap or NAME_csv/ after FILE's name")
     e.set_defaults(func=cmd_export)
 
 
@@ -478,13 +478,13 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(f"warning: {args.file}: damaged log; exporting what is readable",
               file=sys.stderr)
     if args.to == "mcap":
-        out = args.out or args.file.with_suffix(".mcap")
+        out = args.out or Path(args.file.stem + ".mcap")
         if out.resolve() == args.file.resolve():
-            out = args.file.with_name(args.file.stem + ".export.mcap")
+            out = out.with_name(args.file.stem + ".export.mcap")
         n = export_mcap(log, out)
         print(f"wrote {out} ({n} messages)")
     else:
-        out = args.out or args.file.with_name(args.file.stem + "_csv")
+        out = args.out or Path(args.file.stem + "_csv")
         files = export_csv(log, out)
         print(f"wrote {len(files)} CSV files to {out}")
     return 0

@@ -18,6 +18,8 @@ from typing import Any
 
 from tiltquad_px4.cli import add_vehicle_option, number, output_folder, path_word
 
+__all__ = ["cmd_bridge", "cmd_run", "register", "RUN_EPILOG", "SEED"]
+
 #: ``--seed``: numpy's legacy seeds are 32-bit
 SEED = number(0, 2**32 - 1, integer=True)
 
