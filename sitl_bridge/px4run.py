@@ -22,7 +22,7 @@ from pathlib import Path
 from sitl_bridge.outputs import airframe_mixer, read_airframe
 from tiltquad_px4.errors import UserError
 
-__all__ = ["NETNS_ENV", "ULOG_NAME", "Airframe", "Px4Build", "collect_ulogs", "exit_status",
+__all__ = ["NETNS_ENV", "Airframe", "Px4Build", "collect_ulogs", "exit_status", "ulog_name",
            "netns_available", "netns_command", "prepare_workdir", "px4_command",
            "px4_environment", "stop_process", "wait_for_file"]
 
@@ -201,19 +201,22 @@ def exit_status(code: int | None) -> str:
     return f"exit status {code}"
 
 
-#: the name of PX4's ULog in the output folder (PX4 names it by its clock, which lockstep
-#: starts at the same date every run: log/2026-01-01/00_00_01.ulg)
-ULOG_NAME = "px4.ulg"
+def ulog_name(out: Path, n: int = 1) -> str:
+    """The name of the run's ``n``-th ULog in its output folder: the run's own name (the
+    folder's), ``DIR/<DIR>.ulg``, then ``<DIR>-2.ulg``, ...  PX4 names its logs by its clock,
+    which lockstep starts at the same date every run (``log/2026-01-01/00_00_01.ulg``), so
+    logs of several runs collected in one place would otherwise share one name."""
+    stem = Path(out).resolve().name or "px4"
+    return f"{stem}.ulg" if n == 1 else f"{stem}-{n}.ulg"
 
 
 def collect_ulogs(workdir: Path, out: Path) -> list[tuple[Path, Path]]:
     """Copy PX4's ULog files (``log/**/*.ulg`` of the working folder, oldest first) into
-    ``out`` as ``px4.ulg``, ``px4-2.ulg``, ...; returns (PX4's file, the copy) pairs."""
+    ``out`` as :func:`ulog_name` gives them; returns (PX4's file, the copy) pairs."""
     found = sorted((workdir / "log").rglob("*.ulg"), key=lambda f: (f.parent.name, f.name))
     pairs = []
     for n, f in enumerate(found, 1):
-        stem, suffix = ULOG_NAME.rsplit(".", 1)
-        dest = out / (ULOG_NAME if n == 1 else f"{stem}-{n}.{suffix}")
+        dest = out / ulog_name(out, n)
         shutil.copyfile(f, dest)
         pairs.append((f, dest))
     return pairs

@@ -7,9 +7,9 @@ wall-clock limit: PX4 exiting, the bridge exiting or the limit ends the run at o
 it stops both, keeps what they recorded and writes ``run.json``.  The output folder holds
 (only the files that exist are listed in ``run.json``'s ``files``):
 
-``px4.ulg``
-    PX4's ULog (PX4 names it by its clock, which in lockstep starts at the same date every
-    run; further logs of the run are ``px4-2.ulg``, ...).
+``<DIR>.ulg``
+    PX4's ULog, named after the run's folder (PX4 names it by its clock, which in lockstep
+    starts at the same date every run; further logs of the run are ``<DIR>-2.ulg``, ...).
 ``px4-console.log``
     PX4's console.
 ``bridge.mcap``
@@ -40,7 +40,7 @@ from tiltquad_px4.errors import UserError
 __all__ = ["CONSOLE_NAME", "MCAP_NAME", "RUN_NAME", "STOP_RESERVE_S", "RunOptions", "RunResult",
            "console_tail", "generated_airframe", "pick_client", "run_sitl"]
 
-#: file names in the output folder (PX4's ULog: :data:`sitl_bridge.px4run.ULOG_NAME`)
+#: file names in the output folder (PX4's ULog: :func:`sitl_bridge.px4run.ulog_name`)
 MCAP_NAME = "bridge.mcap"
 CONSOLE_NAME = "px4-console.log"
 RUN_NAME = "run.json"

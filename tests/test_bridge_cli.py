@@ -33,7 +33,7 @@ def test_help_names_the_files_and_when_simulated_time_starts(capsys):
     with pytest.raises(SystemExit):
         main(["sitl", "run", "--help"])
     out = capsys.readouterr().out
-    assert "px4.ulg          PX4's ULog" in out and "run.json" in out
+    assert "DIR.ulg          PX4's ULog" in out and "run.json" in out
     assert "--timeout caps the whole run" in out
     with pytest.raises(SystemExit):
         main(["sitl", "bridge", "--help"])

@@ -60,12 +60,12 @@ def test_sitl_run_modern_airframe_yaw_manoeuvre(tmp_path):
     assert used.read_bytes() == MODERN.read_bytes()
     run = check_flight(out, "yaw")
     assert run["airframe"] == str(used)
-    # PX4's log/<date>/<time>.ulg, the same name every lockstep run, kept as px4.ulg
-    assert run["ulog"] == [str(out / "px4.ulg")]
+    # PX4's log/<date>/<time>.ulg, the same name every lockstep run, kept as DIR/<DIR>.ulg
+    assert run["ulog"] == [str(out / f"{out.name}.ulg")]
     assert re.fullmatch(r"log/\d{4}-\d\d-\d\d/\d\d_\d\d_\d\d\.ulg", run["ulog_px4_names"][0])
     assert run["outcome"] == "landed" and run["exit_code"] == 0
     assert set(run["files"]) == {str(out / n) for n in (
-        "px4.ulg", "bridge.mcap", "px4-console.log", "report/index.html", "run.json")} | {
+        f"{out.name}.ulg", "bridge.mcap", "px4-console.log", "report/index.html", "run.json")} | {
         str(used)}
     # the flight report ('log report') of both logs, PX4's ULog and our MCAP
     assert run["report"] == str(out / "report" / "index.html")

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option, number, output_folder, path_word
+from tiltquad_px4.cli import add_vehicle_option, command_group, number, output_folder, path_word
 
 __all__ = ["cmd_bridge", "cmd_run", "register", "RUN_EPILOG", "SEED"]
 
@@ -58,9 +58,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: Any) -> None:
-    sitl = sub.add_parser("sitl", help="MAVLink HIL/SITL bridge to PX4 and scripted SITL runs")
-    ssub = sitl.add_subparsers(dest="command", metavar="SUBCOMMAND")
-    ssub.required = True
+    ssub = command_group(sub, "sitl", "MAVLink HIL/SITL bridge to PX4 and scripted SITL runs")
     _add_bridge(ssub)
     _add_run(ssub)
 
@@ -108,12 +106,13 @@ def _add_bridge(ssub: Any) -> None:
 
 RUN_EPILOG = """\
 files in --out DIR (run.json lists those that exist under "files"):
-  px4.ulg          PX4's ULog, copied from PX4's log/ (in lockstep PX4 names every log
-                   2026-01-01/00_00_01.ulg; run.json "ulog_px4_names"); more: px4-2.ulg, ...
+  DIR.ulg          PX4's ULog named after the run's folder (runs/hover/hover.ulg), copied
+                   from PX4's log/ (in lockstep PX4 names every log 2026-01-01/00_00_01.ulg;
+                   run.json "ulog_px4_names"); more: DIR-2.ulg, ...
   px4-console.log  PX4's console
   bridge.mcap      the bridge's recording (truth, sensors, PX4's controls, lockstep)
   airframe/        the generated airframe (no --airframe)
-  report/          the flight report ('log report' of px4.ulg and bridge.mcap)
+  report/          the flight report ('log report' of DIR.ulg and bridge.mcap)
   run.json         outcome, exit_code, files, flight, the bridge's sessions, wall_time_s
 
 --timeout caps the whole run, stopping PX4 and the bridge included. The run ends at once
