@@ -17,6 +17,7 @@ from tests.test_logs_integrity import _data_of, _messages, _subscriptions
 from tiltquad_px4.logs import load_log
 from tiltquad_px4.logs.analysis import analyse
 from tiltquad_px4.logs.export import export_mcap
+from tiltquad_px4.recording import Recorder
 
 NEW = "pyulog__sample_px4_events.ulg"       # PX4 v1.15 SITL quad
 V614 = "foxglove-mcap__test_ulog.ulg"       # PX4 v1.14 on a Pixhawk 6C
@@ -235,7 +236,6 @@ def test_tracking_without_the_settling_after_steps(tmp_path):
     """A recording whose yaw set-point jumps 90 deg twice and whose estimate follows with a
     0.5 s first-order lag: the plain RMSE is dominated by the jumps, the settled RMSE is the
     1 deg offset left, and each step ends 1 deg short."""
-    from tiltquad_px4.recording import Recorder
 
     path = tmp_path / "yaw.mcap"
     dt, tau = 0.01, 0.5
@@ -257,3 +257,33 @@ def test_tracking_without_the_settling_after_steps(tmp_path):
     assert [round(s["t_step_s"]) for s in steps] == [5, 12]
     for s in steps:
         assert s["end_error"] == pytest.approx(1.0, abs=0.05)
+
+
+def _bridge_like_recording(path, heights, motor_us) -> None:
+    """A recording as the bridge writes it: the plant's truth (ground at z = 0) and PWM."""
+    with Recorder(path, metadata={"vehicle": "aliv3"}) as rec:
+        for i, (h, us) in enumerate(zip(heights, motor_us)):
+            t = i * 0.01
+            rec.write("/truth/state", t, {"roll": 0.0, "pitch": 0.0, "yaw": 0.0, "x": 0.0,
+                                          "y": 0.0, "z": -h})
+            rec.write("/actuators/pwm", t, {"motor_us": [us] * 4, "servo_us": [1500.0] * 4})
+
+
+def test_recording_saturation_counts_the_air_only(tmp_path):
+    """On the ground the motors idle at their minimum (PX4 disarmed or landed): not saturation;
+    the same minimum in the air is (the plant's ground is z = 0, in air above 5 cm)."""
+    n = 1000
+    ground_then_air = np.r_[np.zeros(n // 2), np.full(n // 2, 2.0)]
+    idle_on_ground = np.r_[np.full(n // 2, 1000.0), np.full(n // 2, 1600.0)]
+    _bridge_like_recording(tmp_path / "a.mcap", ground_then_air, idle_on_ground)
+    motors = [a for a in analyse(load_log(tmp_path / "a.mcap")).to_dict()["actuators"]
+              if a["name"].startswith("motor")]
+    assert motors and all(a["saturation_fraction"] == 0.0 for a in motors)
+    assert all(a["saturation_samples"] == n // 2 for a in motors)
+    # a quarter of the flight at the lower limit in the air: a quarter saturated
+    in_air = np.full(n, 2.0)
+    low_in_air = np.r_[np.full(n // 4, 1000.0), np.full(3 * n // 4, 1600.0)]
+    _bridge_like_recording(tmp_path / "b.mcap", in_air, low_in_air)
+    motors = [a for a in analyse(load_log(tmp_path / "b.mcap")).to_dict()["actuators"]
+              if a["name"].startswith("motor")]
+    assert all(a["saturation_fraction"] == pytest.approx(0.25, abs=0.01) for a in motors)

@@ -119,6 +119,10 @@ class _Channels:
                                 for f in fields])
 
 
+#: height above the plant's ground [m] from which a recording's vehicle counts as in the air
+IN_AIR_HEIGHT_M = 0.05
+
+
 def _states(log: FlightLog, ch: _Channels) -> None:
     """Attitude, rates and position from /estimate/state (else /truth/state); the truth."""
     est = "/estimate/state" if "/estimate/state" in ch else (
@@ -133,8 +137,12 @@ def _states(log: FlightLog, ch: _Channels) -> None:
     if tr in ch:
         log.add("truth_attitude", ch.t(tr), ch.pick(tr, RPY), RPY, "rad",
                 "/truth/state roll/pitch/yaw")
-        log.add("truth_position", ch.t(tr), ch.pick(tr, ("x", "y", "z")), ("x", "y", "z"), "m",
-                "/truth/state x/y/z")
+        pos = ch.pick(tr, ("x", "y", "z"))
+        log.add("truth_position", ch.t(tr), pos, ("x", "y", "z"), "m", "/truth/state x/y/z")
+        # the plant's ground is z = 0 (NED): in the air once clear of it, as PX4's land
+        # detector tells a ULog's analysis
+        log.add("in_air", ch.t(tr), (pos[:, 2] < -IN_AIR_HEIGHT_M).astype(float),
+                ("in_air",), "0/1", f"/truth/state z < -{IN_AIR_HEIGHT_M} m")
 
 
 def _reference(log: FlightLog, ch: _Channels) -> None:
