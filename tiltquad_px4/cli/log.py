@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 from tiltquad_px4.cli import command_group, input_path, number, output_file, path_word
 from tiltquad_px4.errors import UserError
+from tiltquad_px4.formatting import text_table
 
 if TYPE_CHECKING:
     from concurrent.futures import ProcessPoolExecutor
@@ -101,28 +102,6 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
 
 
 # -- helpers ---------------------------------------------------------------------------------
-def _fmt(v: Any, width: int = 0) -> str:
-    if v is None:
-        s = "-"
-    elif isinstance(v, float):
-        s = "-" if not math.isfinite(v) else (f"{v:.3g}" if abs(v) < 1e4 else f"{v:.0f}")
-    else:
-        s = str(v)
-    return s.rjust(width) if width else s
-
-
-def _table(head: list[str], rows: list[list[Any]], left: int = 1) -> str:
-    cells = [head] + [[_fmt(c) for c in r] for r in rows]
-    widths = [max(len(r[i]) for r in cells) for i in range(len(head))]
-    lines = []
-    for j, r in enumerate(cells):
-        lines.append("  ".join(c.ljust(w) if i < left else c.rjust(w)
-                               for i, (c, w) in enumerate(zip(r, widths, strict=True))))
-        if j == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
 def expand_inputs(paths: list[Path]) -> list[Path]:
     """Files as given, folders expanded to the logs they hold (sorted, recursive)."""
     out: list[Path] = []
@@ -191,7 +170,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f"  - {n}")
     print(f"parameters:   {len(log.parameters)}; logged messages: {len(log.messages)}")
     print()
-    print(_table(["topic / message", "count", "rate [Hz]"],
+    print(text_table(["topic / message", "count", "rate [Hz]"],
                  [[t.name, t.count, t.rate_hz] for t in log.topics]))
     return 0
 
@@ -384,7 +363,7 @@ def _summary(rows: list[dict[str, Any]]) -> str:
             body.append([r["log"], r["format"], r["duration_s"], r["roll_rmse_deg"],
                          r["pitch_rmse_deg"], r["yaw_rmse_deg"], r["outputs"],
                          r["max_saturation"], r["steps"], r["status"]])
-    return _table(head, body)
+    return text_table(head, body)
 
 
 # -- compare ---------------------------------------------------------------------------------
@@ -448,7 +427,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
                         "(need attitude tracking, steps or actuator outputs with the same names "
                         "in both)")
     print(f"A = {args.a}\nB = {args.b}")
-    print(_table(["metric", "A", "B", "B - A"],
+    print(text_table(["metric", "A", "B", "B - A"],
                  [[r["metric"], r["a"], r["b"], r["difference"]] for r in rows]))
     doc = json.dumps(jsonable({"a": str(args.a), "b": str(args.b), "rows": rows}), indent=1)
     try:
