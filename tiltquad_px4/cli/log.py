@@ -58,9 +58,7 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--png", action="store_true",
                    help="also write the figures as PNG files for print (attitude.png, "
                         "rates.png, outputs.png, vibration.png) beside each report")
-    r.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
-                   help="for simulation recordings: judge the estimate (default, as in flight "
-                        "logs) or the true attitude")
+    _add_attitude(r)
     r.add_argument("--strict", action="store_true",
                    help="a log lacking the topics of an analysis is an error (exit 2) instead "
                         "of a note")
@@ -73,6 +71,12 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=cmd_report)
 
 
+def _add_attitude(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
+                   help="for simulation recordings: judge the estimate (default, as in flight "
+                        "logs) or the true attitude")
+
+
 def _add_compare(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("compare", help="compare two logs (e.g. simulation against flight)",
                        description="Print the metrics of two logs side by side with their "
@@ -81,8 +85,7 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     c.add_argument("b", type=input_path("a flight log"), metavar="B")
     c.add_argument("--json", type=output_file, metavar="FILE",
                    help="also write the comparison as JSON")
-    c.add_argument("--attitude", choices=("estimate", "truth"), default="estimate",
-                   help="for simulation recordings: the estimate (default) or the truth")
+    _add_attitude(c)
     c.add_argument("--out", type=Path, metavar="DIR",
                    help="also write DIR/compare.html (table and overlay plots) and "
                         "DIR/compare.json")
