@@ -1,7 +1,9 @@
 """Reading a recording (ours or any MCAP with JSON channels) into numpy arrays.
 
 The file is streamed record by record, so an unfinished file (writer killed, no footer) is
-read up to its last complete chunk. NaN, written as ``null``, is read back as NaN.
+read up to its last complete chunk. NaN, written as ``null``, is read back as NaN. Channels of
+Foxglove's well-known schemas (frames, scene, paths: nested messages, not columns) are listed
+in the inventory but not decoded.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import orjson
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.recording.channels import METADATA_NAME
+from tiltquad_px4.recording.wellknown import WELL_KNOWN_PREFIX
 
 __all__ = ["MCAP_MAGIC", "Recording", "read_recording"]
 
@@ -134,6 +137,7 @@ class _Decoder:
         self.channels: dict[int, Any] = {}
         self.columns: dict[int, _Columns] = {}
         self.skipped_encodings: set[str] = set()
+        self.well_known: set[int] = set()   # Foxglove's scene channels: counted, not decoded
         self.handlers: dict[type, Callable[[Any], None]] = {
             Schema: self.schema, Channel: self.channel, Message: self.message,
             Metadata: self.metadata}
@@ -149,6 +153,9 @@ class _Decoder:
 
     def channel(self, r: Any) -> None:
         self.channels[r.id] = r
+        sch = self.schemas.get(r.schema_id)
+        if sch is not None and sch.name.startswith(WELL_KNOWN_PREFIX):
+            self.well_known.add(r.id)
         if r.metadata:
             self.rec.channel_metadata[r.topic] = dict(r.metadata)
 
@@ -172,6 +179,8 @@ class _Decoder:
             return
         if ch.message_encoding != "json":
             self.skipped_encodings.add(ch.message_encoding)
+            return
+        if r.channel_id in self.well_known:
             return
         m = self.decode(ch.topic, r.data)
         if not isinstance(m, dict):

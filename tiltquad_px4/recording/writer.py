@@ -1,11 +1,14 @@
-"""The incremental MCAP writer of the project's recordings.
+"""The incremental MCAP writer of the project's recordings (the Foxglove SDK's compiled writer).
 
-Messages go into small compressed chunks that are written and flushed as the run goes (and at
+Messages go into small compressed chunks that are written as the run goes (and flushed at
 least every ``flush_interval_s`` of wall time), so a run that is killed leaves a file that
-:func:`~tiltquad_px4.recording.reader.read_recording` still reads (up to the last flushed
+:func:`~tiltquad_px4.recording.reader.read_recording` still reads (up to the last written
 chunk). NaN is written as ``null``; an infinity is refused (JSON has none), never written as a
-wrong number. Messages are encoded with orjson (about 14x faster than the standard library's
-``json`` for a state message, which matters at seven messages per 4 ms sensor period).
+wrong number. Messages are encoded with orjson and handed to the SDK's writer (in Rust: chunking
+and zstd compression cost the run about a quarter of the pure-Python ``mcap`` writer's time).
+With a :class:`~tiltquad_px4.recording.scene.VehicleScene` the recorder adds Foxglove's
+well-known messages (frames, scene, paths); with ``live_port`` it also serves every channel
+on a Foxglove WebSocket server on 127.0.0.1 while the run goes.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
@@ -29,6 +32,10 @@ from tiltquad_px4.recording.channels import (
     Channel,
     json_schema,
 )
+from tiltquad_px4.recording.wellknown import SCENE_TOPICS, WELL_KNOWN, WELL_KNOWN_PREFIX
+
+if TYPE_CHECKING:
+    from tiltquad_px4.recording.scene import VehicleScene
 
 __all__ = ["Recorder"]
 
@@ -71,6 +78,7 @@ def _array(v: Any) -> list[float]:
 
 _ENCODE = {"number": _number, "integer": _integer, "array": _array}
 
+
 class Recorder:
     """Incremental MCAP writer of the project's channels.
 
@@ -82,11 +90,17 @@ class Recorder:
         Run description (vehicle, scenario, seed, ...); values are stored as strings in an
         MCAP metadata record written at the start of the file.
     chunk_size : int
-        Uncompressed chunk size in bytes; a chunk is written and flushed when it is full.
+        Uncompressed chunk size in bytes; a chunk is written when it is full.
     flush_interval_s : float
         Longest wall time between flushes, so a killed run loses at most that much.
     extra_channels : iterable of Channel, optional
         Additional channels beyond :data:`CHANNELS`.
+    scene : VehicleScene, optional
+        Adds Foxglove's frames, scene and paths (``/tf``, ``/scene``, ``/trajectory``,
+        ``/reference/path``) derived from the recorded messages.
+    live_port : int, optional
+        Also serve every channel on a Foxglove WebSocket server at 127.0.0.1:``live_port``
+        (0: any free port, see :attr:`live_port`) until :meth:`close`.
 
     Examples
     --------
@@ -102,8 +116,10 @@ class Recorder:
         chunk_size: int = 64 * 1024,
         flush_interval_s: float = 1.0,
         extra_channels: tuple[Channel, ...] | list[Channel] = (),
+        scene: VehicleScene | None = None,
+        live_port: int | None = None,
     ) -> None:
-        from mcap.writer import CompressionType, Writer
+        import foxglove
 
         self.path = Path(path)
         self.channels = dict(CHANNELS)
@@ -117,43 +133,58 @@ class Recorder:
             t: all(f.kind == "number" for f in c.fields.values())
             for t, c in self.channels.items()
         }
-        try:
-            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        except OSError as exc:
-            raise UserError(f"{self.path}: cannot write recording: {exc.strerror}") from exc
-        self._writer = Writer(self._file, chunk_size=chunk_size,
-                              compression=CompressionType.ZSTD)
-        from tiltquad_px4 import __version__
+        self._context = foxglove.Context()
+        self._server = None
+        if live_port is not None:
+            from tiltquad_px4.recording.live import start_live_server
 
-        self._writer.start(profile="", library=f"tiltquad-px4 {__version__}")
+            self._server = start_live_server(self._context, live_port)
+        try:
+            self._writer = _open_writer(self.path, self._context, chunk_size)
+        except UserError:
+            if self._server is not None:
+                self._server.stop()
+            raise
         meta = {"format_version": FORMAT_VERSION}
         meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
-        self._writer.add_metadata(METADATA_NAME, meta)
-        self._schema_ids: dict[str, int] = {}
-        self._channel_ids: dict[str, int] = {}
+        self._writer.write_metadata(METADATA_NAME, meta)
+        self._sdk_channels: dict[str, Any] = {}
+        self._scene = scene
+        self._scene_topics = frozenset(("/truth/state", "/actuators/pwm", "/reference"))
         self._flush_interval = float(flush_interval_s)
         self._last_flush = time.monotonic()
         self._closed = False
         self.message_count = 0
-        self._file.flush()
+        self._writer.flush()
+
+    @property
+    def live_port(self) -> int | None:
+        """Port of the live WebSocket server (None without one)."""
+        return None if self._server is None else int(self._server.port)
 
     # -- writing -----------------------------------------------------------------------------
-    def _channel_id(self, topic: str) -> int:
-        cid = self._channel_ids.get(topic)
-        if cid is None:
-            if topic not in self.channels:
+    def _channel(self, topic: str) -> Any:
+        """The SDK channel of a topic (registered on first use, with its JSON schema)."""
+        ch = self._sdk_channels.get(topic)
+        if ch is None:
+            import foxglove
+
+            if topic in SCENE_TOPICS:
+                name = SCENE_TOPICS[topic]
+                schema_name, schema = WELL_KNOWN_PREFIX + name, WELL_KNOWN[name]
+            elif topic in self.channels:
+                c = self.channels[topic]
+                schema_name, schema = SCHEMA_PREFIX + c.schema, json_schema(c)
+            else:
                 raise ValueError(
                     f"unknown recording topic {topic!r}; known: {', '.join(self.channels)}"
                 )
-            ch = self.channels[topic]
-            sid = self._schema_ids.get(ch.schema)
-            if sid is None:
-                data = json.dumps(json_schema(ch)).encode()
-                sid = self._writer.register_schema(SCHEMA_PREFIX + ch.schema, "jsonschema", data)
-                self._schema_ids[ch.schema] = sid
-            cid = self._writer.register_channel(topic, "json", sid)
-            self._channel_ids[topic] = cid
-        return cid
+            ch = foxglove.Channel(
+                topic, message_encoding="json", context=self._context,
+                schema=foxglove.Schema(name=schema_name, encoding="jsonschema",
+                                       data=json.dumps(schema).encode()))
+            self._sdk_channels[topic] = ch
+        return ch
 
     def write(self, topic: str, t_s: float, values: Mapping[str, Any]) -> None:
         """Record one message.
@@ -176,7 +207,7 @@ class Recorder:
             raise ValueError(f"{self.path}: recorder is closed")
         encoders = self._fields.get(topic)
         if encoders is None:
-            self._channel_id(topic)  # raises the unknown-topic error
+            self._channel(topic)  # raises the unknown-topic error
             raise AssertionError("unreachable")
         if not values.keys() <= encoders.keys():
             name = next(n for n in values if n not in encoders)
@@ -191,17 +222,21 @@ class Recorder:
                 msg = {name: encoders[name](value) for name, value in values.items()}
         except ValueError as exc:
             raise ValueError(f"{topic}: {exc}: {dict(values)!r}") from None
-        cid = self._channel_id(topic)
         ns = round(t_s * 1e9)
         if ns < 0:
             raise ValueError(f"negative time {t_s} s on {topic}")
-        data = orjson.dumps(msg)
-        self._writer.add_message(cid, log_time=ns, data=data, publish_time=ns,
-                                 sequence=self.message_count)
-        self.message_count += 1
+        self._log(topic, ns, msg)
+        if self._scene is not None and topic in self._scene_topics:
+            for s_topic, s_ns, s_msg in self._scene.observe(topic, ns, msg):
+                self._log(s_topic, s_ns, s_msg)
         now = time.monotonic()
         if now - self._last_flush >= self._flush_interval:
             self.flush()
+
+    def _log(self, topic: str, ns: int, msg: Mapping[str, Any]) -> None:
+        ch = self._sdk_channels.get(topic) or self._channel(topic)
+        ch.log(orjson.dumps(msg), log_time=ns)
+        self.message_count += 1
 
     def flush(self) -> None:
         """Write the open chunk and flush the file (data so far survives a crash)."""
@@ -210,14 +245,16 @@ class Recorder:
             self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        """Finish the MCAP (summary, footer) and close the file; safe to call twice."""
+        """Finish the MCAP (summary, footer), close the file and stop the live server;
+        safe to call twice."""
         if self._closed:
             return
         self._closed = True
         try:
-            self._writer.finish()
+            self._writer.close()
         finally:
-            self._file.close()
+            if self._server is not None:
+                self._server.stop()
 
     @property
     def closed(self) -> bool:
@@ -229,3 +266,18 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _open_writer(path: Path, context: Any, chunk_size: int) -> Any:
+    """The SDK's MCAP writer on ``path`` (zstd chunks of ``chunk_size`` bytes)."""
+    import foxglove
+    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+    options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=chunk_size,
+                               profile="tiltquad-px4")
+    try:
+        return foxglove.open_mcap(path, allow_overwrite=True, context=context,
+                                  writer_options=options)
+    except (OSError, RuntimeError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise UserError(f"{path}: cannot write recording: {reason}") from None
