@@ -99,12 +99,16 @@ class Bridge:
     plant_factory : callable or None
         ``plant_factory(vehicle, dt)`` -> a plant with the
         :class:`tiltquad_px4.model.dynamics.Plant` interface (default: that class).
+    live_port : int or None
+        Serve each session's recorded channels live on a Foxglove WebSocket server at
+        127.0.0.1:``live_port`` (None: no live view; needs the recording).
     """
 
     def __init__(self, vehicle, config: BridgeConfig, output_map: OutputMap | None = None, *,
                  progress: Callable[[str], None] | None = None,
-                 plant_factory: Callable | None = None) -> None:
+                 plant_factory: Callable | None = None, live_port: int | None = None) -> None:
         self.vehicle = vehicle
+        self.live_port = live_port
         self.config = config
         self.output_map = output_map or OutputMap.identity(vehicle.n_motors, vehicle.n_servos)
         self.progress = progress or (lambda msg: None)
@@ -324,8 +328,11 @@ class Session:
         try:
             if self.record_path is not None:
                 from tiltquad_px4.recording import Recorder
+                from tiltquad_px4.recording.scene import VehicleScene
 
-                self.rec = Recorder(self.record_path, metadata=self._metadata())
+                self.rec = Recorder(self.record_path, metadata=self._metadata(),
+                                    scene=VehicleScene(self.bridge.vehicle),
+                                    live_port=self.bridge.live_port)
             self._wait_heartbeat()
             self._loop(wall0)
             s.end_reason = "duration reached"

@@ -108,7 +108,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
          "--no-gps-altitude": FLAG, "--thrust-model-error": Num(-0.9, 10),
          "--weights": CHOICE, "--attitude-rate": Num(1, 1e5), "--altitude-rate": Num(1, 1e5),
          "--plant-rate": Num(1, 1e5), "--tilt-compensation": CHOICE, "--no-plots": FLAG,
-         "--json": FLAG}, examples=8),
+         "--json": FLAG, "--live": FLAG, "--live-port": Num(0, 65535, True)}, examples=8),
     ("sim", "scenarios"): Command(("sim", "scenarios"), {}),
     ("sitl", "bridge"): Command(
         ("sitl", "bridge", "--port", "0", "--accept-timeout", "0.2", "--no-record"),

@@ -15,8 +15,8 @@ from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
 
-__all__ = ["build_config", "cmd_run", "cmd_scenarios", "MAX_DURATION_S", "RATE_RANGE_HZ",
-           "register", "summary"]
+__all__ = ["add_live_options", "build_config", "cmd_run", "cmd_scenarios", "live_port",
+           "MAX_DURATION_S", "RATE_RANGE_HZ", "register", "summary"]
 
 #: the longest scenario ``sim run`` accepts, s (the thesis' longest is 36 s)
 MAX_DURATION_S = 600.0
@@ -73,10 +73,28 @@ def register(sub: Any) -> None:
                    help="rotor counter-tilt keeping the thrust vertical (default estimate)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
+    add_live_options(p)
     p.set_defaults(func=cmd_run)
 
     p = ssub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=cmd_scenarios)
+
+
+def add_live_options(p: argparse.ArgumentParser) -> None:
+    """``--live`` and ``--live-port``: serve the recording's channels to Foxglove as it runs."""
+    from tiltquad_px4.recording.live import DEFAULT_LIVE_PORT
+
+    p.add_argument("--live", action="store_true",
+                   help="also serve the run's channels live on a Foxglove WebSocket server "
+                        "at ws://127.0.0.1:PORT")
+    p.add_argument("--live-port", type=number(0, 65535, integer=True),
+                   default=DEFAULT_LIVE_PORT, metavar="PORT",
+                   help=f"port of the --live server (default {DEFAULT_LIVE_PORT}; 0: any free)")
+
+
+def live_port(args: argparse.Namespace) -> int | None:
+    """The ``--live`` server's port, or None without ``--live``."""
+    return int(args.live_port) if getattr(args, "live", False) else None
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -111,7 +129,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     elif args.mixer or args.aux_mixer:
         raise UserError("--mixer/--aux-mixer: only used with --controller cascade")
     metrics = run_to_folder(vehicle, scenario, args.out, seed=args.seed, config=config,
-                            mixer=mixer, plots=not args.no_plots)
+                            mixer=mixer, plots=not args.no_plots, live_port=live_port(args))
     if args.json:
         print(json.dumps(metrics, indent=2))
     else:

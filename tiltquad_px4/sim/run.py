@@ -17,6 +17,7 @@ from typing import Any
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.recording import Channel, Field, Recorder, read_recording
+from tiltquad_px4.recording.scene import VehicleScene
 from tiltquad_px4.sim.run_metrics import run_metrics
 from tiltquad_px4.sim.scenarios import Scenario
 from tiltquad_px4.sim.simulator import SimConfig, Simulation
@@ -55,9 +56,12 @@ def _progress_printer(label: str) -> Callable[[float], None]:
 def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: int = 0,
                   config: SimConfig | None = None, mixer: Callable | None = None,
                   plots: bool = True, progress: bool = True, linear_model: Any = None,
-                  extra_info: dict | None = None) -> dict:
+                  extra_info: dict | None = None, live_port: int | None = None) -> dict:
     """Simulate ``scenario`` and write run.mcap, metrics.json (and PNGs) into ``out_dir``.
 
+    The recording carries Foxglove's frames and scene of the vehicle
+    (:class:`~tiltquad_px4.recording.scene.VehicleScene`); with ``live_port`` its channels are
+    also served live on a Foxglove WebSocket server at 127.0.0.1 while the run goes.
     Returns the metrics dict (also written to metrics.json) with the real-time factor.
     """
     config = config if config is not None else SimConfig()
@@ -74,7 +78,8 @@ def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: i
     mcap_path = out / "run.mcap"
     show = _progress_printer(scenario.name) if progress else None
     with Recorder(mcap_path, metadata={"scenario": scenario.name, **info},
-                  extra_channels=SIM_CHANNELS) as rec:
+                  extra_channels=SIM_CHANNELS, scene=VehicleScene(vehicle),
+                  live_port=live_port) as rec:
         try:
             result = sim.run(rec.write, progress=show)
         finally:
