@@ -276,3 +276,62 @@ def test_live_port_in_use_is_a_user_error(tmp_path):
         port = s.getsockname()[1]
         with pytest.raises(UserError, match=f"--live-port {port}: cannot listen"):
             Recorder(tmp_path / "x.mcap", live_port=port)
+
+
+_SHORT = 'name = "short"\nduration = 0.3\n[[step]]\ntime = 0.1\nsignal = "roll"\nvalue = 5.0\n'
+
+
+def test_sim_run_live_option_runs_and_a_busy_port_is_refused(tmp_path, capsys):
+    import socket
+
+    from tiltquad_px4.cli import main
+
+    sc = tmp_path / "short.toml"
+    sc.write_text(_SHORT)
+    assert main(["sim", "run", str(sc), "--out", str(tmp_path / "a"), "--no-plots",
+                 "--live", "--live-port", "0"]) == 0
+    assert set(SCENE_TOPICS) <= set(read_recording(tmp_path / "a" / "run.mcap").inventory)
+    capsys.readouterr()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        code = main(["sim", "run", str(sc), "--out", str(tmp_path / "b"), "--no-plots",
+                     "--live", "--live-port", str(port)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and f"--live-port {port}: cannot listen on 127.0.0.1" in err[0]
+
+
+async def _first_message_when_up(port: int, topic: str, wait_s: float) -> tuple[dict, dict]:
+    """:func:`_first_message` once the server listens (it starts with the bridge's session)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + wait_s
+    while True:
+        try:
+            return await _first_message(port, topic)
+        except OSError:
+            if loop.time() > deadline:
+                raise
+            await asyncio.sleep(0.05)
+
+
+def test_bridge_live_view_serves_the_session(aliv3, tmp_path):
+    import socket
+
+    with socket.socket() as s:                 # a free port for the live server
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfg = BridgeConfig(port=0, speed=1.0, free_run_speed=1.0, stall_timeout_s=10.0,
+                       record_path=str(tmp_path / "live.mcap"), duration_s=4.0)
+    bt = BridgeThread(aliv3, cfg)
+    bt.bridge.live_port = port
+    proc = start_standin(bt.port, tmp_path / "wd", PX4_STANDIN_MISSION="hover")
+    try:
+        ch, msg = asyncio.run(_first_message_when_up(port, "/bridge/lockstep", 15.0))
+    finally:
+        bt.join(60.0)
+        proc.communicate(timeout=20)
+    assert bt.error is None
+    assert ch["schemaName"] == "tiltquad_px4.Lockstep"
+    assert msg["step"] >= 0 and msg["sim_time_us"] % 4000 == 0
