@@ -333,6 +333,8 @@ class Session:
                 self.rec = Recorder(self.record_path, metadata=self._metadata(),
                                     scene=VehicleScene(self.bridge.vehicle),
                                     live_port=self.bridge.live_port)
+                if self.rec.live_port is not None:
+                    self.bridge.progress(f"live view: ws://127.0.0.1:{self.rec.live_port}")
             self._wait_heartbeat()
             self._loop(wall0)
             s.end_reason = "duration reached"

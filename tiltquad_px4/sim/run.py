@@ -80,6 +80,8 @@ def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: i
     with Recorder(mcap_path, metadata={"scenario": scenario.name, **info},
                   extra_channels=SIM_CHANNELS, scene=VehicleScene(vehicle),
                   live_port=live_port) as rec:
+        if rec.live_port is not None and progress:
+            print(f"  live view: ws://127.0.0.1:{rec.live_port}", file=sys.stderr)
         try:
             result = sim.run(rec.write, progress=show)
         finally:
