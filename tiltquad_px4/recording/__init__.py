@@ -1,5 +1,7 @@
 """The project's one MCAP recording format: the channels (:mod:`.channels`), the writer
-(:mod:`.writer`) and the reader (:mod:`.reader`).
+(:mod:`.writer`), the reader (:mod:`.reader`), and Foxglove's 3D view of the vehicle
+(:mod:`.wellknown` schemas, :mod:`.scene`, the :mod:`.live` WebSocket server and the
+``foxglove-layout.json`` shipped beside them).
 
 Every run of the simulator and of the HIL/SITL bridge is recorded with :class:`Recorder` into
 an MCAP file with JSON messages and ``jsonschema`` schemas, so Foxglove plots every field. Log
