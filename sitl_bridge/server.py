@@ -101,7 +101,7 @@ class Bridge:
         :class:`tiltquad_px4.model.dynamics.Plant` interface (default: that class).
     live_port : int or None
         Serve each session's recorded channels live on a Foxglove WebSocket server at
-        127.0.0.1:``live_port`` (None: no live view; needs the recording).
+        127.0.0.1:``live_port`` (None: no live view), with or without a recording file.
     """
 
     def __init__(self, vehicle, config: BridgeConfig, output_map: OutputMap | None = None, *,
@@ -326,7 +326,7 @@ class Session:
         wall0 = time.monotonic()
         cpu0 = time.thread_time()
         try:
-            if self.record_path is not None:
+            if self.record_path is not None or self.bridge.live_port is not None:
                 from tiltquad_px4.recording import Recorder
                 from tiltquad_px4.recording.scene import VehicleScene
 
@@ -370,7 +370,8 @@ class Session:
                     self._write_deferred()
                 finally:
                     self.rec.close()
-                self.bridge.progress(f"recording closed: {self.record_path}")
+                if self.record_path is not None:
+                    self.bridge.progress(f"recording closed: {self.record_path}")
         return s
 
     def _metadata(self) -> dict:

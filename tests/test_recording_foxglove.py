@@ -316,14 +316,16 @@ async def _first_message_when_up(port: int, topic: str, wait_s: float) -> tuple[
             await asyncio.sleep(0.05)
 
 
-def test_bridge_live_view_serves_the_session(aliv3, tmp_path):
+@pytest.mark.parametrize("record", [True, False], ids=["recorded", "live-only"])
+def test_bridge_live_view_serves_the_session(aliv3, tmp_path, record):
     import socket
 
     with socket.socket() as s:                 # a free port for the live server
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
+    path = tmp_path / "live.mcap"
     cfg = BridgeConfig(port=0, speed=1.0, free_run_speed=1.0, stall_timeout_s=10.0,
-                       record_path=str(tmp_path / "live.mcap"), duration_s=4.0)
+                       record_path=str(path) if record else None, duration_s=4.0)
     bt = BridgeThread(aliv3, cfg)
     bt.bridge.live_port = port
     proc = start_standin(bt.port, tmp_path / "wd", PX4_STANDIN_MISSION="hover")
@@ -333,5 +335,6 @@ def test_bridge_live_view_serves_the_session(aliv3, tmp_path):
         bt.join(60.0)
         proc.communicate(timeout=20)
     assert bt.error is None
+    assert path.exists() == record and list(tmp_path.glob("*.mcap")) == ([path] if record else [])
     assert ch["schemaName"] == "tiltquad_px4.Lockstep"
     assert msg["step"] >= 0 and msg["sim_time_us"] % 4000 == 0

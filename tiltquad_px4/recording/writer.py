@@ -84,8 +84,8 @@ class Recorder:
 
     Parameters
     ----------
-    path : str or Path
-        Output file (overwritten).
+    path : str or Path or None
+        Output file (overwritten); None: no file (a live view only).
     metadata : mapping, optional
         Run description (vehicle, scenario, seed, ...); values are stored as strings in an
         MCAP metadata record written at the start of the file.
@@ -110,7 +110,7 @@ class Recorder:
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         metadata: Mapping[str, Any] | None = None,
         *,
         chunk_size: int = 64 * 1024,
@@ -121,7 +121,7 @@ class Recorder:
     ) -> None:
         import foxglove
 
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)
         self.channels = dict(CHANNELS)
         for c in extra_channels:
             self.channels[c.topic] = c
@@ -140,7 +140,8 @@ class Recorder:
 
             self._server = start_live_server(self._context, live_port)
         try:
-            self._writer = _open_writer(self.path, self._context, chunk_size)
+            self._writer = (_NoFile() if self.path is None
+                            else _open_writer(self.path, self._context, chunk_size))
         except UserError:
             if self._server is not None:
                 self._server.stop()
@@ -266,6 +267,19 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _NoFile:
+    """The writer of a recorder without a file (a live view only)."""
+
+    def write_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
+        """Nothing to write."""
+
+    def flush(self) -> None:
+        """Nothing to flush."""
+
+    def close(self) -> None:
+        """Nothing to close."""
 
 
 def _open_writer(path: Path, context: Any, chunk_size: int) -> Any:
