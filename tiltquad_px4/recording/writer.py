@@ -150,6 +150,7 @@ class Recorder:
         meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
         self._writer.write_metadata(METADATA_NAME, meta)
         self._sdk_channels: dict[str, Any] = {}
+        self._loggers: dict[str, Any] = {}
         self._scene = scene
         self._scene_topics = frozenset(("/truth/state", "/actuators/pwm", "/reference"))
         self._flush_interval = float(flush_interval_s)
@@ -185,6 +186,11 @@ class Recorder:
                 schema=foxglove.Schema(name=schema_name, encoding="jsonschema",
                                        data=json.dumps(schema).encode()))
             self._sdk_channels[topic] = ch
+            # the compiled channel's log(bytes, log_time, sink_id) when the SDK has one: the
+            # Python wrapper's type checks cost as much again per message
+            base = getattr(ch, "base", None)
+            self._loggers[topic] = (base.log if base is not None
+                                    else lambda data, ns, _sink, ch=ch: ch.log(data, log_time=ns))
         return ch
 
     def write(self, topic: str, t_s: float, values: Mapping[str, Any]) -> None:
@@ -235,8 +241,11 @@ class Recorder:
             self.flush()
 
     def _log(self, topic: str, ns: int, msg: Mapping[str, Any]) -> None:
-        ch = self._sdk_channels.get(topic) or self._channel(topic)
-        ch.log(orjson.dumps(msg), log_time=ns)
+        log = self._loggers.get(topic)
+        if log is None:
+            self._channel(topic)
+            log = self._loggers[topic]
+        log(orjson.dumps(msg), ns, None)
         self.message_count += 1
 
     def flush(self) -> None:
