@@ -77,6 +77,7 @@ class RunOptions:
     netns: bool = True
     timeout_s: float = 600.0
     keep_workdir: bool = False
+    live_port: int | None = None    #: the bridge's --live server (None: none)
     report: bool = True
 
     def __post_init__(self) -> None:
@@ -105,6 +106,8 @@ class RunOptions:
                 words += [option, value]
         for m in self.mixers:
             words += ["--mixer", m]
+        if self.live_port is not None:
+            words += ["--live", "--live-port", str(self.live_port)]
         for flag, on in (("--legacy", self.legacy), ("--no-netns", not self.netns),
                          ("--keep-workdir", self.keep_workdir), ("--no-report", not self.report)):
             if on:
@@ -324,6 +327,8 @@ class _Run:
                 cmd += [option, value]
         if opts.legacy:
             cmd.append("--legacy")
+        if opts.live_port is not None:
+            cmd += ["--live", "--live-port", str(opts.live_port)]
         self.bridge = subprocess.Popen(cmd)
         if not px4run.wait_for_file(ready, max(0.1, min(60.0, self.left())), self.bridge):
             raise UserError("the bridge did not start (see its messages above)")

@@ -78,7 +78,8 @@ VEH = IN        # --vehicle: a built-in name or a TOML file
 COMMON_SITL = {"--vehicle": VEH, "--instance": Num(0, 9, True), "--seed": Num(0, 2**32 - 1, True),
                "--home": TEXT, "--speed": Num(0), "--gps-correlation-time": Num(0),
                "--rate": Num(1, 1e4), "--plant-dt": Num(1e-6, 0.1), "--stall-timeout": Num(1e-3),
-               "--channel-map": TEXT, "--legacy": FLAG}
+               "--channel-map": TEXT, "--legacy": FLAG, "--live": FLAG,
+               "--live-port": Num(0, 65535, True)}
 
 COMMANDS: dict[tuple[str, ...], Command] = {
     ("model", "show"): Command(("model", "show"), {"--vehicle": VEH, "--toml": FLAG}),

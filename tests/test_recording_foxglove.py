@@ -255,8 +255,8 @@ def test_live_server_serves_the_channels_over_a_websocket(tmp_path, aliv3):
         th = threading.Thread(target=feed)
         th.start()
         try:
-            ch, msg = asyncio.run(_first_message(port, "/truth/state"))
-            ch_tf, tf = asyncio.run(_first_message(port, "/tf"))
+            ch, msg = asyncio.run(_first_message_when_up(port, "/truth/state", 10.0))
+            ch_tf, tf = asyncio.run(_first_message_when_up(port, "/tf", 10.0))
         finally:
             stop.set()
             th.join()
@@ -305,12 +305,14 @@ def test_sim_run_live_option_runs_and_a_busy_port_is_refused(tmp_path, capsys):
 
 async def _first_message_when_up(port: int, topic: str, wait_s: float) -> tuple[dict, dict]:
     """:func:`_first_message` once the server listens (it starts with the bridge's session)."""
+    from websockets.exceptions import ConnectionClosed
+
     loop = asyncio.get_running_loop()
     deadline = loop.time() + wait_s
     while True:
         try:
             return await _first_message(port, topic)
-        except OSError:
+        except (OSError, ConnectionClosed):
             if loop.time() > deadline:
                 raise
             await asyncio.sleep(0.05)
@@ -338,3 +340,20 @@ def test_bridge_live_view_serves_the_session(aliv3, tmp_path, record):
     assert path.exists() == record and list(tmp_path.glob("*.mcap")) == ([path] if record else [])
     assert ch["schemaName"] == "tiltquad_px4.Lockstep"
     assert msg["step"] >= 0 and msg["sim_time_us"] % 4000 == 0
+
+
+def test_sitl_live_options_reach_the_bridge_of_a_run():
+    """``sitl run --live`` words: parsed into RunOptions, given on to the bridge's command."""
+    from sitl_bridge.run import RunOptions
+    from tiltquad_px4.cli import build_parser
+    from tiltquad_px4.cli.sim import live_port
+
+    parser = build_parser()
+    args = parser.parse_args(["sitl", "run", "--px4", "px4", "--live", "--live-port", "8790"])
+    assert live_port(args) == 8790
+    opts = RunOptions(px4="px4", live_port=live_port(args))
+    again = parser.parse_args(["sitl", "run", *opts.argv()])
+    assert (again.live, again.live_port) == (True, 8790)
+    bridge = parser.parse_args(["sitl", "bridge", "--live"])
+    assert live_port(bridge) == 8765
+    assert live_port(parser.parse_args(["sitl", "bridge"])) is None

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from tiltquad_px4.cli import add_vehicle_option
+from tiltquad_px4.cli.sim import add_live_options, live_port
 
 
 def _say(msg: str) -> None:
@@ -49,6 +50,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         "(overrides the airframe's map)")
     p.add_argument("--legacy", action="store_true",
                    help="PX4 <= v1.13 conventions (mixer outputs) when no airframe tells")
+    add_live_options(p)
 
 
 def register(sub: Any) -> None:
@@ -218,7 +220,8 @@ def cmd_bridge(args) -> int:
     _check_bridge_options(args)
     vehicle = load_vehicle(args.vehicle)
     cfg = _bridge_config(args)
-    bridge = Bridge(vehicle, cfg, _output_map(args, vehicle), progress=_say)
+    bridge = Bridge(vehicle, cfg, _output_map(args, vehicle), progress=_say,
+                    live_port=live_port(args))
     host, port = bridge.listen()
     _say(f"listening on {host}:{port} ({'lockstep' if cfg.lockstep else 'free-running'}, "
          f"{cfg.sensor_rate_hz:g} Hz sensors, outputs {bridge.output_map.era} "
@@ -289,7 +292,8 @@ def _run_options(args):
         gps_correlation_time_s=args.gps_correlation_time, sensor_rate_hz=args.rate,
         plant_dt=args.plant_dt, stall_timeout_s=args.stall_timeout,
         channel_map=args.channel_map, legacy=args.legacy, netns=not args.no_netns,
-        timeout_s=args.timeout, keep_workdir=args.keep_workdir, report=not args.no_report)
+        timeout_s=args.timeout, keep_workdir=args.keep_workdir, report=not args.no_report,
+        live_port=live_port(args))
 
 
 def cmd_run(args) -> int:
