@@ -23,6 +23,7 @@ import numpy as np
 
 from tiltquad_px4.model.actuators import servo_angle_target, servo_hold, servo_row
 from tiltquad_px4.model.dynamics import PlantArrays, thrust_direction
+from tiltquad_px4.model.rotations import quaternion_of
 from tiltquad_px4.recording.wellknown import SCENE_TOPICS, stamp
 
 __all__ = ["SCENE_TOPICS", "SceneRates", "VehicleScene", "euler_quaternion", "arc_quaternion"]
@@ -60,12 +61,10 @@ class SceneRates:
 
 
 def euler_quaternion(roll: float, pitch: float, yaw: float) -> dict[str, float]:
-    """Quaternion (x, y, z, w) of Euler ZYX angles: the body -> NED rotation."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return {"x": sr * cp * cy - cr * sp * sy, "y": cr * sp * cy + sr * cp * sy,
-            "z": cr * cp * sy - sr * sp * cy, "w": cr * cp * cy + sr * sp * sy}
+    """Quaternion of Euler ZYX angles (the body -> NED rotation, eq. 2.5.5) in Foxglove's
+    ``{x, y, z, w}`` form."""
+    w, x, y, z = quaternion_of(float(roll), float(pitch), float(yaw))
+    return {"x": x, "y": y, "z": z, "w": w}
 
 
 def arc_quaternion(d: tuple[float, float, float]) -> dict[str, float]:
