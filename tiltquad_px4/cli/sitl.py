@@ -16,13 +16,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tiltquad_px4.cli import add_vehicle_option, command_group, number, output_folder, path_word
+from tiltquad_px4.cli import (
+    SEED,
+    add_vehicle_option,
+    command_group,
+    number,
+    output_folder,
+    path_word,
+)
 from tiltquad_px4.cli.sim import add_live_options, live_port
 
-__all__ = ["cmd_bridge", "cmd_run", "register", "RUN_EPILOG", "SEED"]
-
-#: ``--seed``: numpy's legacy seeds are 32-bit
-SEED = number(0, 2**32 - 1, integer=True)
+__all__ = ["cmd_bridge", "cmd_run", "register", "RUN_EPILOG"]
 
 
 def _say(msg: str) -> None:
