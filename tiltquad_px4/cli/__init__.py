@@ -20,7 +20,7 @@ from tiltquad_px4.errors import UserError
 
 __all__ = ["add_json_option", "add_vehicle_option", "build_parser", "command_group", "GROUPS",
            "input_path", "main", "NEGATIVE_NUMBER", "number", "output_file", "output_folder",
-           "Parser", "path_word", "SEED", "VEHICLE_HELP"]
+           "Parser", "path_word", "seed", "VEHICLE_HELP"]
 
 #: help of the ``--vehicle`` option
 VEHICLE_HELP = "built-in vehicle name (aliv3) or path to a vehicle TOML file (default: aliv3)"
@@ -87,8 +87,13 @@ def number(lo: float | None = None, hi: float | None = None, *, integer: bool = 
     return parse
 
 
-#: ``--seed`` of every command that draws noise: numpy's legacy seeds are 32-bit
-SEED = number(0, 2**32 - 1, integer=True)
+_SEED_RANGE = number(0, 2**32 - 1, integer=True)
+
+
+def seed(text: str) -> int:
+    """An argparse ``type`` for ``--seed`` of every command that draws noise: an integer
+    0..2**32 - 1 (numpy's legacy seeds are 32-bit)."""
+    return int(_SEED_RANGE(text))
 
 
 def path_word(what: str) -> Callable[[str], str]:

@@ -8,12 +8,12 @@ import sys
 from typing import Any
 
 from tiltquad_px4.cli import (
-    SEED,
     add_vehicle_option,
     command_group,
     number,
     output_folder,
     path_word,
+    seed,
 )
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
@@ -44,7 +44,7 @@ def register(sub: Any) -> None:
                         f"{MAX_DURATION_S:g} s)")
     p.add_argument("--out", type=output_folder, required=True, metavar="DIR",
                    help="output folder")
-    p.add_argument("--seed", type=SEED, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="sensor-noise seed, 0..2^32-1 (default 0)")
     add_vehicle_option(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="lqr",

@@ -17,12 +17,12 @@ from pathlib import Path
 from typing import Any
 
 from tiltquad_px4.cli import (
-    SEED,
     add_vehicle_option,
     command_group,
     number,
     output_folder,
     path_word,
+    seed,
 )
 from tiltquad_px4.cli.sim import add_live_options, live_port
 
@@ -37,7 +37,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     add_vehicle_option(p)
     p.add_argument("--instance", type=number(0, 9, integer=True), default=0,
                    help="PX4 instance: TCP port 4560+N, MAV_SYS_ID N+1 (default 0)")
-    p.add_argument("--seed", type=SEED, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="sensor noise seed, 0..4294967295 (default 0)")
     p.add_argument("--home", default=None, metavar="LAT,LON[,ALT]",
                    help="home position, deg and m AMSL (default: the thesis' lab in Lisbon, "
