@@ -14,6 +14,7 @@ Where no Chromium is installed these tests are skipped with a message saying so;
 from __future__ import annotations
 
 import html
+import math
 import json
 import os
 import re
@@ -284,3 +285,64 @@ def test_compare_page(chromium, shared_logs, tmp_path, artefacts):
     assert number(table_value(seen["tables"], "duration_s", 2)) == pytest.approx(db, rel=5e-3)
     assert number(table_value(seen["tables"], "duration_s", 3)) == pytest.approx(db - da,
                                                                                rel=5e-3)
+
+
+def test_sim_run_summary_page(chromium, tmp_path, artefacts):
+    """``sim run``'s summary.html of a 4 s roll step: the four figures on the run's time axis,
+    the step table as metrics.json has it, the settings table."""
+    scenario = tmp_path / "roll.toml"
+    scenario.write_text(ROLL_STEP)
+    assert main(["sim", "run", str(scenario), "--out", str(tmp_path / "run"), "--seed", "3"]) == 0
+    page = tmp_path / "run" / "summary.html"
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    seen = check_page(chromium, page, artefacts, "sim-run.png")
+    assert set(seen["figures"]) == {"attitude", "position", "actuators", "estimation"}
+    for name, plots in seen["figures"].items():
+        for p in plots:
+            assert p["x_end"] == pytest.approx(4.0, abs=0.011), name
+    (head, roll) = next(t for t in seen["tables"] if "overshoot [%]" in t[0])[:2]
+    step = m["steps"][0]
+    assert roll[:4] == ["roll", "deg", "0.00", "10.0"]
+    assert number(roll[head.index("rise [s]")]) == pytest.approx(step["rise_time_s"], rel=5e-3)
+    assert number(roll[head.index("overshoot [%]")]) == pytest.approx(step["overshoot_pct"],
+                                                                      abs=0.051)
+    assert table_value(seen["tables"], "seed") == "3"
+    assert table_value(seen["tables"], "plant [Hz]") == "1000"
+
+
+def test_demo_index_page(chromium, tmp_path, artefacts):
+    """The demo's index: the comparison table's verdicts and values as build_summary gives
+    them, and a link to a run's interactive page that exists."""
+    from tests.test_sim_demo import _est, _step
+    from tiltquad_px4.sim.demo import build_summary
+    from tiltquad_px4.sim.demo_page import demo_page
+
+    assert main(["sim", "run", "attitude-steps", "--out",
+                 str(tmp_path / "scenarios" / "attitude-steps"), "--no-plots"]) == 0
+    real = json.loads((tmp_path / "scenarios" / "attitude-steps" / "metrics.json").read_text())
+    (tmp_path / "scenarios" / "attitude-steps" / "summary.html").write_text("<p>run</p>")
+    results = {"attitude-steps": real,
+               "altitude-step": {"scenario": "altitude-step", "steps": [_step("z", 1.5, 5.0)]},
+               "position-steps": {"scenario": "position-steps",
+                                  "steps": [_step("x", 3.0, 9.5), _step("y", 3.0, 6.0)]},
+               "position-hold": {"scenario": "position-hold", "steps": [], "drift_m": 0.1},
+               "unfavourable-start": {"scenario": "unfavourable-start",
+                                      "steps": [_step("roll", 0.3, 1.0)],
+                                      "altitude_drop_m": 0.1, "drift_m": 0.1},
+               "estimation seed 1": {"estimation_by_estimator": {
+                   "improved": _est(0.05, 0.01, 0.01), "thesis": _est(1.0, 0.3, 1.4)}}}
+    summary = build_summary(results, seeds=1)
+    assert 0 < summary["passed"] < summary["rows"]           # a failing row: x settles late
+    summary["generated_px4_files"] = []
+    page = tmp_path / "index.html"
+    page.write_text(demo_page(summary, results, tmp_path,
+                              [("attitude-steps", Path("scenarios") / "attitude-steps")]))
+    seen = check_page(chromium, page, artefacts, "demo-index.png")
+    rows = next(t for t in seen["tables"] if t[0][:2] == ["quantity", "thesis target"])
+    assert len(rows) - 1 == summary["rows"]
+    for r, shown in zip(summary["table"], rows[1:]):
+        assert shown[0] == r["quantity"]
+        assert shown[5] == ("yes" if r["pass"] else "NO")
+        if r["ours"] is not None and math.isfinite(r["ours"]):
+            assert number(shown[4].split()[0]) == pytest.approx(r["ours"], rel=0.01, abs=0.01)
+    assert "scenarios/attitude-steps/summary.html" in page.read_text()

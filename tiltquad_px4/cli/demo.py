@@ -19,7 +19,7 @@ def register(sub: Any) -> None:
                     "figs. 4.1-4.11, section 5.3) and the estimation scenario over several "
                     "seeds, fly the flight test (section 5.3) in position mode through the "
                     "generated mixer, and write MCAP "
-                    "files, PNG plots, index.html, table.md (thesis target / thesis result / "
+                    "files, an interactive summary.html per run, index.html, table.md (thesis target / thesis result / "
                     "ours) and summary.json into the output folder.")
     p.add_argument("--out", default="tiltquad-demo", metavar="DIR", type=output_folder,
                    help="output folder (default ./tiltquad-demo)")
@@ -29,6 +29,8 @@ def register(sub: Any) -> None:
                         "(default 10)")
     p.add_argument("--jobs", type=number(1, integer=True), default=2,
                    help="parallel simulator processes (default 2)")
+    p.add_argument("--png", action="store_true",
+                   help="also write each run's figures as PNG for print")
     p.set_defaults(func=cmd_demo)
 
 
@@ -40,7 +42,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"--out {args.out}: cannot create the folder {exc.filename}: "
                         f"{exc.strerror or exc}") from None
-    summary = run_demo(args.out, args.vehicle, seeds=args.seeds, jobs=args.jobs)
+    summary = run_demo(args.out, args.vehicle, seeds=args.seeds, jobs=args.jobs,
+                       png=args.png)
     print(table_markdown(summary["table"]))
     for r in summary["table"]:
         if not r["pass"]:

@@ -35,10 +35,11 @@ def register(sub: Any) -> None:
     ssub = command_group(sub, "sim", "closed-loop simulation: scenarios, MCAP, metrics, plots")
 
     p = ssub.add_parser(
-        "run", help="run one scenario: DIR/run.mcap, DIR/metrics.json and PNG plots",
+        "run", help="run one scenario: DIR/run.mcap, DIR/metrics.json, DIR/summary.html",
         description="Run a built-in scenario (" + ", ".join(BUILTIN) + ") or a scenario TOML "
                     "file on the nonlinear model with sensor noise; write DIR/run.mcap, "
-                    "DIR/metrics.json and PNG plots.")
+                    "DIR/metrics.json and the interactive page DIR/summary.html (PNG "
+                    "figures for print with --png).")
     p.add_argument("scenario", type=path_word("a scenario name or TOML file"), metavar="SCENARIO",
                    help=f"built-in scenario name or TOML file (duration at most "
                         f"{MAX_DURATION_S:g} s)")
@@ -78,7 +79,10 @@ def register(sub: Any) -> None:
                    help="plant step rate, 1..100000 Hz (default 1000 Hz)")
     p.add_argument("--tilt-compensation", choices=TILT_COMPENSATION, default="estimate",
                    help="rotor counter-tilt keeping the thrust vertical (default estimate)")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-plots", action="store_true",
+                   help="skip the figures (summary.html and the PNGs)")
+    p.add_argument("--png", action="store_true",
+                   help="also write the figures as PNG for print (attitude.png, ...)")
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
     add_live_options(p)
     p.set_defaults(func=cmd_run)
@@ -136,13 +140,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     elif args.mixer or args.aux_mixer:
         raise UserError("--mixer/--aux-mixer: only used with --controller cascade")
     metrics = run_to_folder(vehicle, scenario, args.out, seed=args.seed, config=config,
-                            mixer=mixer, plots=not args.no_plots, live_port=live_port(args))
+                            mixer=mixer, plots=not args.no_plots, live_port=live_port(args),
+                            png=args.png and not args.no_plots)
     if args.json:
         print(json.dumps(metrics, indent=2))
     else:
         print(summary(metrics))
-    print(f"wrote {args.out}/run.mcap, {args.out}/metrics.json"
-          + ("" if args.no_plots else " and PNG plots"), file=sys.stderr)
+    figures = "" if args.no_plots else (f", {args.out}/summary.html"
+                                        + (" and PNG figures" if args.png else ""))
+    print(f"wrote {args.out}/run.mcap, {args.out}/metrics.json{figures}", file=sys.stderr)
     return 0
 
 

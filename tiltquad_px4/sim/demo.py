@@ -10,7 +10,6 @@ files),
 
 from __future__ import annotations
 
-import html
 import json
 import math
 import multiprocessing as mp
@@ -22,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from tiltquad_px4.sim.demo_page import demo_page, value_text
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import SimConfig
 
-__all__ = ["BaroNoise", "build_summary", "ESTIMATION_RULE", "html_report", "Job",
+__all__ = ["BaroNoise", "build_summary", "ESTIMATION_RULE", "Job",
            "LIMIT_CYCLE_RUNS", "MIXER_SCENARIO", "run_demo", "TABLE_4_2", "TABLE_4_3",
            "table_markdown"]
 
@@ -49,6 +49,7 @@ class Job:
     controller: str
     plots: bool
     attitude_rate: float = 40.0
+    png: bool = False
 
 
 _STATE: dict[str, Any] = {}
@@ -78,7 +79,8 @@ def _run_job(job: Job) -> tuple[Job, dict, float]:
         mixer = mixer_for(_STATE["spec"], v, main, aux)
     cfg = SimConfig(controller=job.controller, attitude_rate=job.attitude_rate)
     m = run_to_folder(v, load_scenario(job.scenario), job.out, seed=job.seed, config=cfg,
-                      mixer=mixer, plots=job.plots, progress=False, linear_model=_STATE["lin"])
+                      mixer=mixer, plots=job.plots, progress=False, linear_model=_STATE["lin"],
+                      png=job.png and job.plots)
     if job.label in LIMIT_CYCLE_RUNS:
         from tiltquad_px4.sim.limit_cycle import run_limit_cycles
 
@@ -98,6 +100,9 @@ def _warm_up(vehicle: Any, lin: Any) -> None:
     _say("  compiling the simulator kernels (numba; cached after the first run) ...")
     sc = dataclasses.replace(load_scenario("position-hold"), duration=0.1)
     Simulation(vehicle, sc, SimConfig(), linear_model=lin).run()
+    from tiltquad_px4.pages.render import preload
+
+    preload()                   # the page templates and BokehJS, shared by the forked workers
     _say(f"  compiled in {time.perf_counter() - t0:.1f} s")
 
 
@@ -106,8 +111,9 @@ def _say(msg: str) -> None:
 
 
 def run_demo(out_dir: str | Path = "tiltquad-demo", vehicle_spec: str = "aliv3",
-             seeds: int = 10, jobs: int = 2) -> dict:
-    """Run everything and write the folder; returns the summary dict (summary.json)."""
+             seeds: int = 10, jobs: int = 2, png: bool = False) -> dict:
+    """Run everything and write the folder; returns the summary dict (summary.json).
+    Each run's folder gets its interactive summary.html; with ``png`` also PNG figures."""
     from tiltquad_px4.model.linear import linearize
     from tiltquad_px4.model.vehicle import load_vehicle
 
@@ -119,14 +125,15 @@ def run_demo(out_dir: str | Path = "tiltquad-demo", vehicle_spec: str = "aliv3",
     generated, main_mix, aux_mix = _generate_px4_files(vehicle_spec, out)
     lin = linearize(vehicle)
     _warm_up(vehicle, lin)
-    job_list = _jobs(out, seeds, with_mixer=main_mix is not None)
+    job_list = _jobs(out, seeds, with_mixer=main_mix is not None, png=png)
     results = _run_jobs(job_list, (vehicle, lin, (main_mix, aux_mix), vehicle_spec), jobs)
     summary = build_summary(results, seeds, BaroNoise.of(vehicle))
     summary["generated_px4_files"] = generated
     summary["wall_time_s"] = round(time.perf_counter() - t_start, 1)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     (out / "table.md").write_text(table_markdown(summary["table"]) + "\n", encoding="utf-8")
-    (out / "index.html").write_text(html_report(summary, results, out), encoding="utf-8")
+    (out / "index.html").write_text(demo_page(summary, results, out, _page_runs()),
+                                    encoding="utf-8")
     _say(f"  wrote {out}/index.html, table.md, summary.json in {summary['wall_time_s']} s")
     return summary
 
@@ -144,13 +151,20 @@ def _generate_px4_files(vehicle_spec: str, out: Path) -> tuple[list[str], str | 
             str(auxs[0]) if auxs else None)
 
 
-def _jobs(out: Path, seeds: int, with_mixer: bool) -> list[Job]:
+def _page_runs() -> list[tuple[str, Path]]:
+    """The runs the index page shows: (label, folder relative to the demo's folder)."""
+    return [(n, Path("scenarios") / n) for n in BUILTIN] + [
+        ("mixer-in-the-loop", Path("mixer-in-the-loop") / MIXER_SCENARIO)]
+
+
+def _jobs(out: Path, seeds: int, with_mixer: bool, png: bool = False) -> list[Job]:
     """Every built-in scenario, the mixer-in-the-loop flight and the estimation seeds."""
-    job_list = [Job(n, n, str(out / "scenarios" / n), 0, "lqr", True) for n in BUILTIN]
+    job_list = [Job(n, n, str(out / "scenarios" / n), 0, "lqr", True, png=png)
+                for n in BUILTIN]
     if with_mixer:
         job_list.append(Job("mixer-in-the-loop", MIXER_SCENARIO,
                             str(out / "mixer-in-the-loop" / MIXER_SCENARIO), 0, "cascade",
-                            True, attitude_rate=100.0))
+                            True, attitude_rate=100.0, png=png))
     return job_list + [Job(f"estimation seed {s}", "estimation",
                            str(out / "estimation-seeds" / f"seed-{s}"), s, "lqr", False)
                        for s in range(1, seeds + 1)]
@@ -397,81 +411,15 @@ def _clean_row(r: dict) -> dict:
     return out
 
 
-def _cell(v: Any) -> str:
-    if v is None:
-        return "not reached"
-    if isinstance(v, float):
-        return f"{v:.3g}"
-    return str(v)
-
-
 def table_markdown(rows: list[dict]) -> str:
     """The comparison table as Markdown (a ``|`` inside a cell is escaped, as GFM tables need)."""
     out = ["| quantity | thesis target | thesis result | ours, thesis-faithful estimators | "
            "ours | pass | why |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        f = "" if r["ours_thesis_faithful"] is None else f"{_cell(r['ours_thesis_faithful'])} "\
-            f"{r['unit']}"
-        ours = _cell(r["ours"]) + ("" if r["ours"] is None else f" {r['unit']}")
+        f = "" if r["ours_thesis_faithful"] is None else value_text(r["ours_thesis_faithful"],
+                                                                    r["unit"])
+        ours = value_text(r["ours"], r["unit"])
         cells = [r["quantity"], r["thesis_target"], r["thesis_result"], f, ours,
                  "yes" if r["pass"] else "NO", r.get("reason", "")]
         out.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
     return "\n".join(out)
-
-
-def html_report(summary: dict, results: dict, out: Path) -> str:
-    """A self-contained HTML summary linking the plots and recordings."""
-    esc = html.escape
-    rows = []
-    for r in summary["table"]:
-        f = "" if r["ours_thesis_faithful"] is None else \
-            f"{_cell(r['ours_thesis_faithful'])} {r['unit']}"
-        cls = "ok" if r["pass"] else "bad"
-        rows.append(f"<tr class='{cls}'><td>{esc(r['quantity'])}</td>"
-                    f"<td>{esc(r['thesis_target'])}</td><td>{esc(r['thesis_result'])}</td>"
-                    f"<td>{esc(f)}</td><td>{esc(_cell(r['ours']))} "
-                    f"{'' if r['ours'] is None else esc(r['unit'])}</td>"
-                    f"<td>{'yes' if r['pass'] else 'NO'}</td>"
-                    f"<td>{esc(r.get('reason', ''))}</td></tr>")
-    sections = []
-    for label in [*BUILTIN, "mixer-in-the-loop"]:
-        m = results.get(label)
-        if m is None:
-            continue
-        folder = Path("scenarios") / label if label in BUILTIN else \
-            Path("mixer-in-the-loop") / MIXER_SCENARIO
-        imgs = "".join(f"<img src='{folder / p}' width='560'>" for p in
-                       ("attitude.png", "position.png", "actuators.png", "estimation.png")
-                       if (out / folder / p).exists())
-        steps = "".join(
-            f"<tr><td>{s['signal']}</td><td>{s['initial']:.2f}</td><td>{s['reference']:.2f}"
-            f"</td><td>{_cell(s['rise_time_s'])}</td><td>{_cell(s['settling_time_s'])}</td>"
-            f"<td>{_cell(s['overshoot_pct'])}</td><td>{_cell(s['steady_state_error'])}</td>"
-            f"<td>{s['unit']}</td></tr>" for s in m["steps"])
-        extra = []
-        for k in ("drift_m", "altitude_drop_m", "real_time_factor"):
-            if k in m:
-                extra.append(f"{k} = {_cell(m[k])}")
-        extra += _cycles(m)
-        sc = load_scenario(m["scenario"])
-        sections.append(
-            f"<h2>{esc(label)}</h2><p>{esc(sc.description)}; {m.get('controller')} controller, "
-            f"{m.get('estimator')} estimator. {esc(', '.join(extra))}. "
-            f"<a href='{folder}/run.mcap'>run.mcap</a> · "
-            f"<a href='{folder}/metrics.json'>metrics.json</a></p>"
-            + (f"<table><tr><th>signal</th><th>from</th><th>to</th><th>rise s</th>"
-               f"<th>settling s</th><th>overshoot %</th><th>ss error</th><th>unit</th></tr>"
-               f"{steps}</table>" if steps else "") + f"<div>{imgs}</div>")
-    return ("<!doctype html><html><head><meta charset='utf-8'><title>tiltquad-px4 demo</title>"
-            "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}"
-            "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;"
-            "padding:3px 6px;font-size:13px}tr.bad td{background:#fdd}tr.ok td:nth-last-child(2)"
-            "{background:#dfd}</style></head><body>"
-            f"<h1>tiltquad-px4 demo: ALIV3 closed loop vs the thesis</h1>"
-            f"<p>{summary['passed']} of {summary['rows']} rows pass. Estimation rows are means "
-            f"over {summary['seeds']} seeds. Generated PX4 files: "
-            + ", ".join(f"<a href='{esc(p)}'>{esc(p)}</a>" for p in
-                        summary.get("generated_px4_files", [])) + "</p>"
-            "<table><tr><th>quantity</th><th>thesis target</th><th>thesis result</th>"
-            "<th>ours, thesis-faithful estimators</th><th>ours</th><th>pass</th><th>why</th></tr>"
-            + "".join(rows) + "</table>" + "".join(sections) + "</body></html>\n")

@@ -1,4 +1,4 @@
-"""Run one scenario into a folder: DIR/run.mcap, DIR/metrics.json and PNG plots.
+"""Run one scenario into a folder: DIR/run.mcap, DIR/metrics.json, DIR/summary.html (PNGs).
 
 The glue between the simulator, the recording format and the metrics: the simulator streams
 messages into a :class:`~tiltquad_px4.recording.Recorder` as it runs; metrics.json is computed
@@ -56,8 +56,11 @@ def _progress_printer(label: str) -> Callable[[float], None]:
 def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: int = 0,
                   config: SimConfig | None = None, mixer: Callable | None = None,
                   plots: bool = True, progress: bool = True, linear_model: Any = None,
-                  extra_info: dict | None = None, live_port: int | None = None) -> dict:
-    """Simulate ``scenario`` and write run.mcap, metrics.json (and PNGs) into ``out_dir``.
+                  extra_info: dict | None = None, live_port: int | None = None,
+                  png: bool = False) -> dict:
+    """Simulate ``scenario`` and write run.mcap, metrics.json and, with ``plots``, the
+    interactive summary.html (:mod:`tiltquad_px4.sim.page`) into ``out_dir``; with ``png``
+    also the PNG figures for print.
 
     The recording carries Foxglove's frames and scene of the vehicle
     (:class:`~tiltquad_px4.recording.scene.VehicleScene`); with ``live_port`` its channels are
@@ -92,8 +95,21 @@ def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: i
     info["wall_time_s"] = round(result.wall_time_s, 3)
     metrics = run_metrics(data, scenario, info)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    if plots:
+    if plots or png:
+        _write_figures(data, metrics, scenario, out, page=plots, png=png)
+    return metrics
+
+
+def _write_figures(data: Any, metrics: dict, scenario: Scenario, out: Path, page: bool,
+                   png: bool) -> None:
+    """summary.html (with ``page``) and the PNG figures (with ``png``) of a run read back."""
+    images: list[str] = []
+    if png:
         from tiltquad_px4.sim.plots import plot_run
 
-        plot_run(data, out, scenario.name)
-    return metrics
+        images = [p.name for p in plot_run(data, out, scenario.name)]
+    if page:
+        from tiltquad_px4.sim.page import run_page
+
+        (out / "summary.html").write_text(run_page(data, metrics, scenario.description, images),
+                                          encoding="utf-8")
