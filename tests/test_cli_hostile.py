@@ -110,7 +110,8 @@ COMMANDS: dict[tuple[str, ...], Command] = {
          "--no-gps-altitude": FLAG, "--thrust-model-error": Num(-0.9, 10),
          "--weights": CHOICE, "--attitude-rate": Num(1, 1e5), "--altitude-rate": Num(1, 1e5),
          "--plant-rate": Num(1, 1e5), "--tilt-compensation": CHOICE, "--no-plots": FLAG,
-         "--png": FLAG, "--json": FLAG, "--live": FLAG, "--live-port": Num(0, 65535, True)}, examples=8),
+         "--png": FLAG, "--json": FLAG, "--live": FLAG, "--live-port": Num(0, 65535, True)},
+        examples=8),
     ("sim", "scenarios"): Command(("sim", "scenarios"), {}),
     ("sitl", "bridge"): Command(
         ("sitl", "bridge", "--port", "0", "--accept-timeout", "0.2", "--no-record"),
@@ -130,7 +131,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
     ("demo",): Command(("demo", "--out", "{out}"),
                        {"--out": OUT, "--vehicle": VEH, "--seeds": Num(1, 1000, True),
                         "--jobs": Num(1, None, True), "--png": FLAG}, hostile_only=True, examples=4,
-                       seconds=4.0),
+                       seconds=4.0, refusal=("--seeds", "0")),
     ("log", "info"): Command(("log", "info", "{file}"), {"file": IN, "--json": FLAG}),
     ("log", "report"): Command(
         ("log", "report", "{files}", "--out", "{out}", "--no-plots"),

@@ -14,8 +14,8 @@ Where no Chromium is installed these tests are skipped with a message saying so;
 from __future__ import annotations
 
 import html
-import math
 import json
+import math
 import os
 import re
 import shutil

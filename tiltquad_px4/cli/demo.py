@@ -18,9 +18,9 @@ def register(sub: Any) -> None:
         description="Generate the mixers and airframes, run every built-in scenario (thesis "
                     "figs. 4.1-4.11, section 5.3) and the estimation scenario over several "
                     "seeds, fly the flight test (section 5.3) in position mode through the "
-                    "generated mixer, and write MCAP "
-                    "files, an interactive summary.html per run, index.html, table.md (thesis target / thesis result / "
-                    "ours) and summary.json into the output folder.")
+                    "generated mixer, and write MCAP files, an interactive summary.html "
+                    "per run, index.html, table.md (thesis target / thesis result / ours) "
+                    "and summary.json into the output folder.")
     p.add_argument("--out", default="tiltquad-demo", metavar="DIR", type=output_folder,
                    help="output folder (default ./tiltquad-demo)")
     add_vehicle_option(p)
