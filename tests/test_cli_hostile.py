@@ -98,11 +98,15 @@ COMMANDS: dict[tuple[str, ...], Command] = {
     ("mixer", "generate"): Command(
         ("mixer", "generate", "--out", "{out}"),
         {"--vehicle": VEH, "--out": OUT, "--px4": CHOICE, "--layout": CHOICE,
-         "--mixer-name": TEXT, "--lateral-forces": FLAG}),
+         "--mixer-name": TEXT, "--lateral-forces": FLAG, "--px4-default-gains": FLAG}),
     ("control", "design"): Command(
         ("control", "design"),
         {"--vehicle": VEH, "--weights": CHOICE, "--rate": Num(1, 1e4), "--ideal": FLAG,
          "--json": FLAG}, examples=6),
+    ("control", "px4-gains"): Command(
+        ("control", "px4-gains"),
+        {"--vehicle": VEH, "--px4": CHOICE, "--rate": Num(50, 2000), "--json": FLAG},
+        examples=6),
     ("sim", "run"): Command(
         ("sim", "run", "{scenario}", "--out", "{out}", "--no-plots"),
         {"scenario": IN, "--out": OUT, "--seed": Num(0, 2**32 - 1, True), "--vehicle": VEH,

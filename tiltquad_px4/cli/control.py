@@ -10,12 +10,13 @@ from typing import Any
 import numpy as np
 
 from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group, number
+from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
 from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.vehicle import load_vehicle
 
-__all__ = ["cmd_design", "design_report", "register"]
+__all__ = ["cmd_design", "cmd_px4_gains", "design_report", "px4_gains_report", "register"]
 
 
 def register(sub: Any) -> None:
@@ -37,6 +38,7 @@ def register(sub: Any) -> None:
                    help="margins of the ideal loop (no actuator lag, no delay)")
     add_json_option(p)
     p.set_defaults(func=cmd_design)
+    _add_px4_gains(csub)
 
 
 def _num(x: float) -> float | None:
@@ -100,6 +102,76 @@ def cmd_design(args: argparse.Namespace) -> int:
     table = text_table(["actuator", "gain margin dB", "phase margin deg", "crossover rad/s"],
                        rows)
     print("\n".join("  " + line for line in table.splitlines()))
+    return 0
+
+
+def _add_px4_gains(csub: Any) -> None:
+    p = csub.add_parser(
+        "px4-gains", help="design PX4's rate and attitude gains from the model, with margins",
+        description="PX4's multicopter rate loop K (P e + I int e - D w_dot) and attitude P "
+                    "on each axis of the model (inertia, torque per unit command through the "
+                    "allocation PX4 runs, motor and servo lags, the loop's rate, delay and "
+                    "gyro and D-term filters); prints the gains, the crossover, phase and gain "
+                    "margins of both loops, and those of PX4's default gains on the same model.")
+    add_vehicle_option(p)
+    p.add_argument("--px4", choices=("modern", "legacy"), default="modern",
+                   help="the allocation PX4 runs: modern control allocation (v1.14+, default) "
+                        "or legacy mixer (v1.13)")
+    p.add_argument("--rate", type=number(50.0, 2000.0), default=250.0, metavar="HZ",
+                   help="rate-loop rate, the gyro's publication rate, 50..2000 Hz "
+                        "(default 250 Hz: SITL's gyro)")
+    add_json_option(p)
+    p.set_defaults(func=cmd_px4_gains)
+
+
+def px4_gains_report(d: Any) -> dict:
+    """A :class:`~tiltquad_px4.gnc.px4_gains.GainDesign` as a JSON-ready dict."""
+    from dataclasses import asdict
+
+    from tiltquad_px4.px4.gain_params import gain_values
+
+    def axis(ad: Any) -> dict:
+        return {"gains": asdict(ad.gains),
+                "rate_loop": {k: _num(x) for k, x in asdict(ad.rate).items()},
+                "attitude_loop": {k: _num(x) for k, x in asdict(ad.attitude).items()}}
+
+    return {"vehicle": d.vehicle, "timing": asdict(d.timing), "targets": asdict(d.targets),
+            "plants": {ax: asdict(ad.plant) for ax, ad in d.designed.items()},
+            "designed": {ax: axis(ad) for ax, ad in d.designed.items()},
+            "px4_default": {ax: axis(ad) for ax, ad in d.default.items()},
+            "params": dict(gain_values(d))}
+
+
+def cmd_px4_gains(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from tiltquad_px4.gnc.px4_gains import PX4_DEFAULT_TIMING, design_px4_gains
+    from tiltquad_px4.px4.gain_params import gain_values, margin_table
+
+    v = load_vehicle(args.vehicle)
+    t = replace(PX4_DEFAULT_TIMING, rate_hz=args.rate)
+    try:
+        d = design_px4_gains(v, args.px4, t)
+    except ValueError as exc:
+        raise UserError(f"--vehicle {args.vehicle}: {exc}") from None
+    if args.json:
+        print(json.dumps({"px4": args.px4, **px4_gains_report(d)}, indent=2))
+        return 0
+    tg = d.targets
+    print(f"PX4 rate and attitude gains for {d.vehicle} ({args.px4} allocation): "
+          f"{t.rate_hz:g} Hz loop, {t.delay_samples} period delay, gyro low-pass "
+          f"{t.gyro_cutoff_hz:g} Hz, D-term low-pass {t.dgyro_cutoff_hz:g} Hz")
+    print(f"targets: rate-loop phase margin {tg.rate_phase_margin_deg:g} deg, attitude loop "
+          f"{tg.attitude_phase_margin_deg:g} deg, gain margins {tg.gain_margin_db:g} dB")
+    for ax, ad in d.designed.items():
+        pl = ad.plant
+        parts = ", ".join(f"{c:.4g} N m (lag {tau:g} s)"
+                          for c, tau in zip(pl.torques, pl.time_constants))
+        print(f"  {ax:5s} inertia {pl.inertia:.4g} kg m^2; one unit of command: {parts}")
+    print("\ngains and margins (crossover wc rad/s, phase margin PM deg, gain margin GM dB):")
+    print("\n".join("  " + r for r in margin_table(d)))
+    print("\nparameters (mixer generate writes them into the airframes):")
+    print("\n".join(f"  {n} {x:.7g}" for n, x in gain_values(d)))
     return 0
 
 

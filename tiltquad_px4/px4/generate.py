@@ -354,8 +354,10 @@ def _outputs_comment(v: Vehicle, a: Allocation, ports: list[str]) -> list[str]:
 
 
 def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: str,
-                         layout: str, command: str, sitl: bool) -> str:
-    """Legacy (PX4 <= v1.13) airframe script in the style of the thesis' Appendix A.1."""
+                         layout: str, command: str, sitl: bool, gains=None) -> str:
+    """Legacy (PX4 <= v1.13) airframe script in the style of the thesis' Appendix A.1;
+    ``gains`` (:class:`~tiltquad_px4.px4.gain_params.GainBlock`) adds the rate and attitude
+    gains."""
     nm = a.n_motors
     if layout == "main8":
         ports = [f"MAIN{k + 1}" for k in range(len(a.kinds))]
@@ -396,10 +398,12 @@ def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: s
                  "test flight",
                  "    with a return-to-launch right after take-off."]
         head += _gps_delay_head(v) + _ground_effect_head()
+    head += [""] + list(gains.head) if gains else []
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     if sitl:
         lines += ["param set-default MAV_TYPE 2", "param set-default SYS_CTRL_ALLOC 0"]
     lines += [f"param set-default MPC_THR_HOVER {_param_float(hover.value)}"]
+    lines += _param_lines(_gain_params(gains))
     if sitl:
         lines += ["param set-default SIM_BAT_MIN_PCT 100", "param set-default COM_LOW_BAT_ACT 0",
                   f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}",
@@ -546,7 +550,8 @@ def _output_params(a: Allocation) -> tuple[list[Param], list[Param]]:
     return outs, hil
 
 
-def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) -> list[str]:
+def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str,
+                 gains=None) -> list[str]:
     a, c = mc.alloc, mc.custom
     out = _source_lines(src, command) + [
         "",
@@ -594,11 +599,12 @@ def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str)
     out.append(f"  rank {rank} of 4: {verdict};")
     out.append(f"  largest cross-coupling {_g(float(off.max()), 3)} of a unit command "
                "(the rate loop removes it).")
-    out += [""] + _tuning_lines(v, mc)
+    out += [""] + _tuning_lines(v, mc, gains is not None and bool(gains.values))
+    out += [""] + list(gains.head) if gains else []
     return out
 
 
-def _tuning_lines(v: Vehicle, mc: ModernConfig) -> list[str]:
+def _tuning_lines(v: Vehicle, mc: ModernConfig, designed: bool = False) -> list[str]:
     """Why MC_YAW_TQ_CUTOFF, THR_MDL_FAC and MPC_THR_HOVER have the values they have."""
     y, h = mc.yaw, mc.hover
     x0_pwm = [float(p) for p, kd in zip(mc.alloc.trim_pwm, mc.alloc.kinds) if kd == "motor"]
@@ -618,9 +624,13 @@ def _tuning_lines(v: Vehicle, mc: ModernConfig) -> list[str]:
         "yaw wobble, servo jitter) and at",
         f"    {_n(y.crossover, 3)} rad/s with {_n(y.phase_margin, 2)} deg without it, as "
         "on PX4 v1.13 (which has no such filter).",
-        "    So the filter is off and PX4's default yaw gains (MC_YAWRATE_P/I/D, MC_YAW_P)",
-        "    are kept: they give the same loop as the legacy mixers. A PX4 without the",
-        "    parameter (v1.14, v1.15) reports it as not found and flies the same way.",
+        *(["    So the filter is off; the yaw gains are designed with the other axes' "
+           "(below). A PX4",
+           "    without the parameter (v1.14, v1.15) reports it as not found and flies the "
+           "same way."] if designed else
+          ["    So the filter is off and PX4's default yaw gains (MC_YAWRATE_P/I/D, MC_YAW_P)",
+           "    are kept: they give the same loop as the legacy mixers. A PX4 without the",
+           "    parameter (v1.14, v1.15) reports it as not found and flies the same way."]),
         f"  THR_MDL_FAC {_n(h.factor)}: PX4's thrust model rel_thrust = f x^2 + (1 - f) x "
         "fitted to the",
         f"    model's static thrust T = kt (Kd (pwm - {_n(m0.pwm_zero)}))^2 (eqs. 2.3.4, "
@@ -670,14 +680,19 @@ def _ground_effect_head() -> list[str]:
             "altitude.)"]
 
 
+def _gain_params(gains) -> tuple[Param, ...]:
+    """The rate and attitude gain parameters of a GainBlock (none for PX4's defaults)."""
+    return tuple(Param(n, x, REAL32) for n, x in gains.values) if gains else ()
+
+
 def _param_lines(params: tuple[Param, ...]) -> list[str]:
     return [f"param set-default {p.name} {p.text()}" for p in params]
 
 
 def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str,
-                         sitl: bool) -> str:
+                         sitl: bool, gains=None) -> str:
     """Modern airframe script for ``init.d/airframes`` (hardware) or ``init.d-posix/airframes``
-    (SITL: found by PX4_SIM_MODEL)."""
+    (SITL: found by PX4_SIM_MODEL); ``gains`` as in :func:`legacy_airframe_text`."""
     a = mc.alloc
     head = ["", f"@name Tilt-Quadrotor {v.name} (control allocation)", "", "@type Tilt-Quad",
             "@class Copter", ""]
@@ -698,7 +713,7 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
     else:
         head += ["Hardware airframe (init.d/airframes). PWM_MAIN_FUNCn drive the board's "
                  "outputs; HIL_ACT_FUNCn the same", "functions in HITL.", ""]
-    head += _modern_head(v, src, mc, command)
+    head += _modern_head(v, src, mc, command, gains)
     if sitl:
         gps = v.sensors.gps
         head += ["  SITL only (not in the hardware airframe or the .params file):",
@@ -713,7 +728,7 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
     lines = ["#!/bin/sh"] + _comment(head) + ["", ". ${R}etc/init.d/rc.mc_defaults", ""]
     lines += _param_lines(mc.params_ca)
     lines += ["", "# Flight parameters (see the header)"]
-    lines += _param_lines(mc.params_tune)
+    lines += _param_lines(mc.params_tune + _gain_params(gains))
     if sitl:
         lines += ["", "# SITL only (see the header)"]
         lines += _param_lines(SITL_ONLY_MODERN)
@@ -728,9 +743,10 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
     return "\n".join(lines) + "\n"
 
 
-def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) -> str:
+def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str,
+                gains=None) -> str:
     """QGroundControl parameter file (tab-separated: vehicle id, component id, name, value,
-    MAV_PARAM_TYPE)."""
+    MAV_PARAM_TYPE); ``gains`` as in :func:`legacy_airframe_text`."""
     head = ["Onboard parameters for Vehicle 1", "",
             f"tiltquad-px4 control allocation parameters for {v.name} (PX4 >= v1.14)."]
     head += _source_lines(src, command)
@@ -738,7 +754,7 @@ def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) 
              "See the airframe file for the method and what the representation cannot express.",
              "", "Vehicle-Id Component-Id Name Value Type"]
     lines = _comment(head)
-    for p in mc.params_ca + mc.params_tune + mc.params_out + mc.params_hil:
+    for p in mc.params_ca + mc.params_tune + _gain_params(gains) + mc.params_out + mc.params_hil:
         lines.append(f"1\t1\t{p.name}\t{p.text()}\t{p.type}")
     return "\n".join(lines) + "\n"
 
@@ -747,13 +763,16 @@ def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) 
 
 
 def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "main4+aux4",
-             mixer_name: str = "tilt_quad", lateral: bool = False) -> list[Path]:
+             mixer_name: str = "tilt_quad", lateral: bool = False,
+             default_gains: bool = False) -> list[Path]:
     """Write the PX4 files for vehicle ``spec`` under ``out_dir``; return the paths written.
 
     Layout of ``out_dir``: ``mixers/`` (legacy mixers), ``airframes/legacy/init.d/airframes``
     and ``airframes/legacy/init.d-posix/airframes`` (legacy airframes),
     ``airframes/init.d/airframes``, ``airframes/init.d-posix/airframes`` and
-    ``airframes/<vehicle>.params`` (modern). Files of other targets are left alone.
+    ``airframes/<vehicle>.params`` (modern). Files of other targets are left alone. The
+    airframes carry the rate and attitude gains designed on the model
+    (:mod:`tiltquad_px4.px4.gain_params`), or keep PX4's with ``default_gains``.
 
     Raises
     ------
@@ -771,15 +790,19 @@ def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "m
     a = allocate(v, lateral=lateral)
     out = Path(out_dir)
     files: dict[Path, str] = {}
-    opts = " --lateral-forces" if lateral else ""
+    from tiltquad_px4.px4.gain_params import gain_block
+
+    opts = (" --lateral-forces" if lateral else "") + (" --px4-default-gains" if default_gains
+                                                       else "")
     if px4 in ("legacy", "both"):
         cmd = (f"tiltquad-px4 mixer generate --vehicle {spec} --out DIR --px4 legacy "
                f"--layout {layout}" + (f" --mixer-name {mixer_name}"
                                        if mixer_name != "tilt_quad" else "") + opts)
-        files.update(_legacy_files(v, src, a, out, layout, mixer_name, cmd))
+        files.update(_legacy_files(v, src, a, out, layout, mixer_name, cmd,
+                                   gain_block(v, "legacy", default_gains)))
     if px4 in ("modern", "both"):
         cmd = f"tiltquad-px4 mixer generate --vehicle {spec} --out DIR --px4 modern" + opts
-        files.update(_modern_files(v, src, a, out, cmd))
+        files.update(_modern_files(v, src, a, out, cmd, gain_block(v, "modern", default_gains)))
     for path, text in files.items():
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -790,7 +813,7 @@ def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "m
 
 
 def _legacy_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path, layout: str,
-                  mixer_name: str, cmd: str) -> dict[Path, str]:
+                  mixer_name: str, cmd: str, gains=None) -> dict[Path, str]:
     """The legacy mixers and airframe of one layout (main4+aux4 for hardware, main8 for SITL,
     which sends only the main outputs to the simulator)."""
     motors = list(range(a.n_motors))
@@ -808,7 +831,7 @@ def _legacy_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path, layo
                 f"Tilt-Quadrotor mixer for PX4FMU (2/2): tilt servos of {v.name}", note, cmd)
         files[out / "airframes" / "legacy" / "init.d" / "airframes" /
               f"{LEGACY_AUTOSTART}_tiltquadrotor"] = legacy_airframe_text(
-            v, src, a, mixer_name, layout, cmd, sitl=False)
+            v, src, a, mixer_name, layout, cmd, sitl=False, gains=gains)
         return files
     name8 = f"{mixer_name}_main8"
     n = len(a.kinds)
@@ -822,17 +845,17 @@ def _legacy_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path, layo
         f"Tilt-Quadrotor mixer for PX4FMU: motors and tilt servos of {v.name}", note, cmd)
     files[out / "airframes" / "legacy" / "init.d-posix" / "airframes" /
           f"{MODERN_AUTOSTART}_{file_stem(v.name)}"] = legacy_airframe_text(
-        v, src, a, name8, layout, cmd, sitl=True)
+        v, src, a, name8, layout, cmd, sitl=True, gains=gains)
     return files
 
 
 def _modern_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path,
-                  cmd: str) -> dict[Path, str]:
+                  cmd: str, gains=None) -> dict[Path, str]:
     """The modern (control allocation) airframes, hardware and SITL, and the ``.params``."""
     stem = file_stem(v.name)
     mc = modern_config(v, a)
     hw = out / "airframes" / "init.d" / "airframes" / f"{MODERN_AUTOSTART}_{stem}_tiltquad"
     sitl = out / "airframes" / "init.d-posix" / "airframes" / f"{MODERN_AUTOSTART}_{stem}"
-    return {hw: modern_airframe_text(v, src, mc, cmd, sitl=False),
-            sitl: modern_airframe_text(v, src, mc, cmd, sitl=True),
-            out / "airframes" / f"{stem}.params": params_text(v, src, mc, cmd)}
+    return {hw: modern_airframe_text(v, src, mc, cmd, sitl=False, gains=gains),
+            sitl: modern_airframe_text(v, src, mc, cmd, sitl=True, gains=gains),
+            out / "airframes" / f"{stem}.params": params_text(v, src, mc, cmd, gains)}
