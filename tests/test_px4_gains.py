@@ -24,8 +24,16 @@ from tiltquad_px4.gnc.px4_gains import (
     design_px4_gains,
     evaluate,
 )
-from tiltquad_px4.gnc.px4_loops import AxisGains, AxisPlant, LoopTiming, margins, rate_loop
+from tiltquad_px4.gnc.px4_loops import (
+    AxisGains,
+    AxisPlant,
+    LoopTiming,
+    attitude_step,
+    margins,
+    rate_loop,
+)
 from tiltquad_px4.model.vehicle import load_vehicle
+from tiltquad_px4.sim.metrics import step_response
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
@@ -73,12 +81,15 @@ def test_first_order_actuator_lag_adds_its_phase_at_the_crossover():
 
 
 def _simulate(plant: AxisPlant, g: AxisGains, timing: LoopTiming, gain: float = 1.0,
-              extra_delay: float = 0.0, seconds: float = 4.0, sub: int = 40) -> np.ndarray:
+              extra_delay: float = 0.0, seconds: float = 4.0, sub: int = 40,
+              angle_sp: float | None = None) -> np.ndarray:
     """PX4's rate controller written out as its C++ does it (LowPassFilter2p direct form II,
     backward difference, AlphaFilter, integral after the output), sampled at the loop rate,
     on the continuous plant (RK4 substeps), from an initial rate of 0.1 rad/s with a zero
     set-point; ``gain`` scales the controller, ``extra_delay`` (s) delays the actuator input.
-    Returns the true rate at each sample."""
+    With ``angle_sp`` the attitude P closes the outer loop on the angle sampled
+    ``attitude_delay_samples`` earlier, from rest. Returns the true rate (the angle with
+    ``angle_sp``) at each sample."""
     fs, t = timing.rate_hz, 1.0 / timing.rate_hz
     ohm = math.tan(math.pi * timing.gyro_cutoff_hz / fs)
     c = 1 + 2 * math.cos(math.pi / 4) * ohm + ohm ** 2
@@ -87,7 +98,8 @@ def _simulate(plant: AxisPlant, g: AxisGains, timing: LoopTiming, gain: float = 
     alpha = t / (1 / (2 * math.pi * timing.dgyro_cutoff_hz) + t)
     taus, cs = np.array(plant.time_constants), np.array(plant.torques)
     x = np.zeros(len(taus))                     # actuator torques
-    rate = 0.1
+    rate = 0.1 if angle_sp is None else 0.0
+    angle, angles = 0.0, [0.0] * (timing.attitude_delay_samples + 1)
     d1 = d2 = rate / (1 + a1 + a2)              # filter at rest at the initial rate
     prev_f, accel_f, integ = rate, 0.0, 0.0
     h = t / sub
@@ -100,7 +112,8 @@ def _simulate(plant: AxisPlant, g: AxisGains, timing: LoopTiming, gain: float = 
         d2, d1 = d1, d0
         accel_f += alpha * ((filt - prev_f) / t - accel_f)
         prev_f = filt
-        err = 0.0 - filt
+        rate_sp = 0.0 if angle_sp is None else g.attitude_p * (angle_sp - angles[0])
+        err = rate_sp - filt
         u = gain * g.k * (g.p * err + integ - g.d * accel_f)
         integ += gain * g.k * g.i * err * t
         for _k in range(sub):
@@ -114,8 +127,10 @@ def _simulate(plant: AxisPlant, g: AxisGains, timing: LoopTiming, gain: float = 
             k3x, k3w = f(x + h / 2 * k2x)
             k4x, k4w = f(x + h * k3x)
             x = x + h / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+            angle += h * rate + h * h / 6 * (k1w + k2w + k3w)
             rate += h / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
-        out.append(rate)
+        angles = angles[1:] + [angle]
+        out.append(rate if angle_sp is None else angle)
     return np.array(out)
 
 
@@ -142,6 +157,22 @@ def test_margins_match_a_time_domain_simulation_of_px4s_controller(which):
     dt = math.radians(m.phase_margin_deg) / m.crossover_rad_s
     assert _growth(_simulate(plant, g, PX4_DEFAULT_TIMING, extra_delay=dt * 0.9), fs) < 1.0
     assert _growth(_simulate(plant, g, PX4_DEFAULT_TIMING, extra_delay=dt * 1.1), fs) > 1.0
+
+
+@pytest.mark.parametrize("which", ["default", "designed"])
+def test_the_models_attitude_step_matches_the_time_domain_simulation(which):
+    """The step ``attitude_step`` takes from the closed loop's frequency response is the
+    simulated loop's (PX4's controller code on the continuous plant), sample by sample."""
+    v = load_vehicle("aliv3")
+    plant = axis_plants(v)["pitch"]
+    g = PX4_DEFAULT_GAINS["pitch"] if which == "default" else \
+        design_px4_gains(v).designed["pitch"].gains
+    t, y = attitude_step(plant, g, PX4_DEFAULT_TIMING, seconds=8.0)
+    sim = _simulate(plant, g, PX4_DEFAULT_TIMING, angle_sp=1.0, seconds=3.0)
+    # the angle at the sample is the simulation's after that period's substeps: one sample on
+    assert np.abs(y[1:len(sim) + 1] - sim).max() < 0.002
+    rise = step_response(t, y, 0.0, 0.0, 1.0, t_end=3.0).rise_time_s
+    assert (rise < 0.2) == (which == "designed")
 
 
 # ---------------------------------------------------------------------------- design

@@ -16,7 +16,8 @@ from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
 from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.vehicle import load_vehicle
 
-__all__ = ["cmd_design", "cmd_px4_gains", "design_report", "px4_gains_report", "register"]
+__all__ = ["cmd_design", "cmd_px4_gains", "design_report", "model_step", "px4_gains_report",
+           "register"]
 
 
 def register(sub: Any) -> None:
@@ -137,9 +138,21 @@ def px4_gains_report(d: Any) -> dict:
 
     return {"vehicle": d.vehicle, "timing": asdict(d.timing), "targets": asdict(d.targets),
             "plants": {ax: asdict(ad.plant) for ax, ad in d.designed.items()},
-            "designed": {ax: axis(ad) for ax, ad in d.designed.items()},
-            "px4_default": {ax: axis(ad) for ax, ad in d.default.items()},
+            "designed": {ax: axis(ad) | {"model_step": model_step(ad, d.timing)}
+                         for ax, ad in d.designed.items()},
+            "px4_default": {ax: axis(ad) | {"model_step": model_step(ad, d.timing)}
+                            for ax, ad in d.default.items()},
             "params": dict(gain_values(d))}
+
+
+def model_step(ad: Any, timing: Any) -> dict:
+    """Rise time (10-90 %) and overshoot of the model's attitude step (``sim.metrics``)."""
+    from tiltquad_px4.gnc.px4_loops import attitude_step
+    from tiltquad_px4.sim.metrics import step_response
+
+    t, y = attitude_step(ad.plant, ad.gains, timing)
+    m = step_response(t, y, 0.0, 0.0, 1.0, t_end=3.0)
+    return {"rise_time_s": _num(m.rise_time_s), "overshoot_pct": _num(m.overshoot_pct)}
 
 
 def cmd_px4_gains(args: argparse.Namespace) -> int:
@@ -154,8 +167,9 @@ def cmd_px4_gains(args: argparse.Namespace) -> int:
         d = design_px4_gains(v, args.px4, t)
     except ValueError as exc:
         raise UserError(f"--vehicle {args.vehicle}: {exc}") from None
+    rep = px4_gains_report(d)
     if args.json:
-        print(json.dumps({"px4": args.px4, **px4_gains_report(d)}, indent=2))
+        print(json.dumps({"px4": args.px4, **rep}, indent=2))
         return 0
     tg = d.targets
     print(f"PX4 rate and attitude gains for {d.vehicle} ({args.px4} allocation): "
@@ -170,9 +184,18 @@ def cmd_px4_gains(args: argparse.Namespace) -> int:
         print(f"  {ax:5s} inertia {pl.inertia:.4g} kg m^2; one unit of command: {parts}")
     print("\ngains and margins (crossover wc rad/s, phase margin PM deg, gain margin GM dB):")
     print("\n".join("  " + r for r in margin_table(d)))
+    print("\nthe model's attitude step (10-90 % rise time, overshoot), designed / default:")
+    for ax in d.designed:
+        a, b = rep["designed"][ax]["model_step"], rep["px4_default"][ax]["model_step"]
+        print(f"  {ax:5s} {_step_text(a)} / {_step_text(b)}")
     print("\nparameters (mixer generate writes them into the airframes):")
     print("\n".join(f"  {n} {x:.7g}" for n, x in gain_values(d)))
     return 0
+
+
+def _step_text(m: dict) -> str:
+    rise = "never 90 %" if m["rise_time_s"] is None else f"{m['rise_time_s']:.3f} s"
+    return f"{rise}, {m['overshoot_pct'] or 0.0:.1f} %"
 
 
 def _pole(p: list[float]) -> str:

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.linalg import expm
 
 __all__ = ["AxisGains", "AxisLoop", "AxisPlant", "LoopMargins", "LoopTiming", "attitude_loop",
-           "margins",
+           "attitude_step", "margins",
            "rate_loop", "rate_tracking"]
 
 
@@ -167,6 +167,13 @@ class AxisLoop:
         c_err, c_meas = self._controller(g)
         return c_err * self.g_rate / (1.0 + c_meas * self.gyro * self.g_rate)
 
+    def attitude_tracking(self, g: AxisGains) -> np.ndarray:
+        """Closed attitude loop, attitude set-point to true angle (the attitude estimate
+        delayed by the attitude delay, as in :meth:`attitude_loop`)."""
+        c_err, c_meas = self._controller(g)
+        angle = c_err * self.g_angle / (1.0 + c_meas * self.gyro * self.g_rate)
+        return g.attitude_p * angle / (1.0 + g.attitude_p * angle * self.att_delay)
+
     def attitude_loop(self, g: AxisGains) -> np.ndarray:
         """Open attitude loop broken at the rate set-point: ``MC_*_P z^-d_att`` times the
         closed rate loop from rate set-point to angle."""
@@ -191,6 +198,18 @@ def attitude_loop(plant: AxisPlant, gains: AxisGains, timing: LoopTiming,
                   w: np.ndarray) -> np.ndarray:
     """Open attitude loop broken at the rate set-point (see :class:`AxisLoop`)."""
     return AxisLoop(plant, timing, w).attitude_loop(gains)
+
+
+def attitude_step(plant: AxisPlant, gains: AxisGains, timing: LoopTiming,
+                  seconds: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
+    """Unit attitude-step response of the closed loop at the loop's samples: the inverse
+    discrete Fourier transform of the closed loop on the unit circle (at DC the loop, of type
+    one, tracks exactly), summed into a step. Returns (t s, angle per unit step)."""
+    n = 2 * int(math.ceil(seconds * timing.rate_hz / 2))
+    w = 2 * math.pi * timing.rate_hz * np.arange(1, n // 2 + 1) / n
+    h = np.concatenate([[1.0], AxisLoop(plant, timing, w).attitude_tracking(gains)])
+    impulse = np.fft.irfft(h, n)
+    return np.arange(n) * timing.period, np.cumsum(impulse)
 
 
 def margins(loop: np.ndarray, w: np.ndarray) -> LoopMargins:
