@@ -105,7 +105,8 @@ COMMANDS: dict[tuple[str, ...], Command] = {
          "--json": FLAG}, examples=6),
     ("control", "px4-gains"): Command(
         ("control", "px4-gains"),
-        {"--vehicle": VEH, "--px4": CHOICE, "--rate": Num(50, 2000), "--json": FLAG},
+        {"--vehicle": VEH, "--px4": CHOICE, "--rate": Num(50, 2000),
+         "--gyro-cutoff": Num(0, 1000), "--dgyro-cutoff": Num(0, 1000), "--json": FLAG},
         examples=6),
     ("sim", "run"): Command(
         ("sim", "run", "{scenario}", "--out", "{out}", "--no-plots"),

@@ -121,6 +121,10 @@ def _add_px4_gains(csub: Any) -> None:
     p.add_argument("--rate", type=number(50.0, 2000.0), default=250.0, metavar="HZ",
                    help="rate-loop rate, the gyro's publication rate, 50..2000 Hz "
                         "(default 250 Hz: SITL's gyro)")
+    p.add_argument("--gyro-cutoff", type=number(0.0, 1000.0), default=40.0, metavar="HZ",
+                   help="IMU_GYRO_CUTOFF to design for, 0 = off (default 40 Hz, PX4's)")
+    p.add_argument("--dgyro-cutoff", type=number(0.0, 1000.0), default=20.0, metavar="HZ",
+                   help="IMU_DGYRO_CUTOFF to design for, 0 = off (default 20 Hz, PX4's)")
     add_json_option(p)
     p.set_defaults(func=cmd_px4_gains)
 
@@ -162,7 +166,8 @@ def cmd_px4_gains(args: argparse.Namespace) -> int:
     from tiltquad_px4.px4.gain_params import gain_values, margin_table
 
     v = load_vehicle(args.vehicle)
-    t = replace(PX4_DEFAULT_TIMING, rate_hz=args.rate)
+    t = replace(PX4_DEFAULT_TIMING, rate_hz=args.rate, gyro_cutoff_hz=args.gyro_cutoff,
+                dgyro_cutoff_hz=args.dgyro_cutoff)
     try:
         d = design_px4_gains(v, args.px4, t)
     except ValueError as exc:
@@ -174,7 +179,7 @@ def cmd_px4_gains(args: argparse.Namespace) -> int:
     tg = d.targets
     print(f"PX4 rate and attitude gains for {d.vehicle} ({args.px4} allocation): "
           f"{t.rate_hz:g} Hz loop, {t.delay_samples} period delay, gyro low-pass "
-          f"{t.gyro_cutoff_hz:g} Hz, D-term low-pass {t.dgyro_cutoff_hz:g} Hz")
+          f"{_hz(t.gyro_cutoff_hz)}, D-term low-pass {_hz(t.dgyro_cutoff_hz)}")
     print(f"targets: rate-loop phase margin {tg.rate_phase_margin_deg:g} deg, attitude loop "
           f"{tg.attitude_phase_margin_deg:g} deg, gain margins {tg.gain_margin_db:g} dB")
     for ax, ad in d.designed.items():
@@ -191,6 +196,10 @@ def cmd_px4_gains(args: argparse.Namespace) -> int:
     print("\nparameters (mixer generate writes them into the airframes):")
     print("\n".join(f"  {n} {x:.7g}" for n, x in gain_values(d)))
     return 0
+
+
+def _hz(x: float) -> str:
+    return f"{x:g} Hz" if x > 0 else "off"
 
 
 def _step_text(m: dict) -> str:
