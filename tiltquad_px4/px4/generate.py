@@ -20,6 +20,7 @@ import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from tiltquad_px4.model.allocation import (
 from tiltquad_px4.model.rotations import cross
 from tiltquad_px4.model.vehicle import Vehicle, builtin_vehicles, load_vehicle
 from tiltquad_px4.px4.mixer_file import parse_mixer_text
+
+if TYPE_CHECKING:
+    from tiltquad_px4.px4.gain_params import GainBlock
 
 __all__ = ["AXIS_TEXT", "file_stem", "generate", "hover_thrust", "HoverThrust", "LAYOUTS",
            "legacy_airframe_text", "LEGACY_AUTOSTART", "legacy_mixer_text", "load_vehicle_source",
@@ -354,7 +358,8 @@ def _outputs_comment(v: Vehicle, a: Allocation, ports: list[str]) -> list[str]:
 
 
 def legacy_airframe_text(v: Vehicle, src: VehicleSource, a: Allocation, mixer: str,
-                         layout: str, command: str, sitl: bool, gains=None) -> str:
+                         layout: str, command: str, sitl: bool,
+                         gains: GainBlock | None = None) -> str:
     """Legacy (PX4 <= v1.13) airframe script in the style of the thesis' Appendix A.1;
     ``gains`` (:class:`~tiltquad_px4.px4.gain_params.GainBlock`) adds the rate and attitude
     gains."""
@@ -551,7 +556,7 @@ def _output_params(a: Allocation) -> tuple[list[Param], list[Param]]:
 
 
 def _modern_head(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str,
-                 gains=None) -> list[str]:
+                 gains: GainBlock | None = None) -> list[str]:
     a, c = mc.alloc, mc.custom
     out = _source_lines(src, command) + [
         "",
@@ -680,7 +685,7 @@ def _ground_effect_head() -> list[str]:
             "altitude.)"]
 
 
-def _gain_params(gains) -> tuple[Param, ...]:
+def _gain_params(gains: GainBlock | None) -> tuple[Param, ...]:
     """The rate and attitude gain parameters of a GainBlock (none for PX4's defaults)."""
     return tuple(Param(n, x, REAL32) for n, x in gains.values) if gains else ()
 
@@ -690,7 +695,7 @@ def _param_lines(params: tuple[Param, ...]) -> list[str]:
 
 
 def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str,
-                         sitl: bool, gains=None) -> str:
+                         sitl: bool, gains: GainBlock | None = None) -> str:
     """Modern airframe script for ``init.d/airframes`` (hardware) or ``init.d-posix/airframes``
     (SITL: found by PX4_SIM_MODEL); ``gains`` as in :func:`legacy_airframe_text`."""
     a = mc.alloc
@@ -744,7 +749,7 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
 
 
 def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str,
-                gains=None) -> str:
+                gains: GainBlock | None = None) -> str:
     """QGroundControl parameter file (tab-separated: vehicle id, component id, name, value,
     MAV_PARAM_TYPE); ``gains`` as in :func:`legacy_airframe_text`."""
     head = ["Onboard parameters for Vehicle 1", "",
@@ -813,7 +818,7 @@ def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "m
 
 
 def _legacy_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path, layout: str,
-                  mixer_name: str, cmd: str, gains=None) -> dict[Path, str]:
+                  mixer_name: str, cmd: str, gains: GainBlock | None = None) -> dict[Path, str]:
     """The legacy mixers and airframe of one layout (main4+aux4 for hardware, main8 for SITL,
     which sends only the main outputs to the simulator)."""
     motors = list(range(a.n_motors))
@@ -850,7 +855,7 @@ def _legacy_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path, layo
 
 
 def _modern_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path,
-                  cmd: str, gains=None) -> dict[Path, str]:
+                  cmd: str, gains: GainBlock | None = None) -> dict[Path, str]:
     """The modern (control allocation) airframes, hardware and SITL, and the ``.params``."""
     stem = file_stem(v.name)
     mc = modern_config(v, a)
