@@ -112,6 +112,12 @@ COMMANDS: dict[tuple[str, ...], Command] = {
          "--plant-rate": Num(1, 1e5), "--tilt-compensation": CHOICE, "--no-plots": FLAG,
          "--json": FLAG, "--live": FLAG, "--live-port": Num(0, 65535, True)}, examples=8),
     ("sim", "scenarios"): Command(("sim", "scenarios"), {}),
+    ("sim", "campaign"): Command(
+        ("sim", "campaign", "aliv3-robustness", "--out", "{out}", "--no-progress"),
+        {"file": IN, "--out": OUT, "--samples": Num(1, 1_000_000, True),
+         "--workers": Num(1, 256, True), "--scheduler": TEXT, "--engine": CHOICE,
+         "--no-progress": FLAG}, hostile_only=True, examples=4, seconds=15.0,
+        refusal=("--samples", "0")),
     ("sitl", "bridge"): Command(
         ("sitl", "bridge", "--port", "0", "--accept-timeout", "0.2", "--no-record"),
         {**COMMON_SITL, "--host": TEXT, "--port": Num(0, 65535, True), "--airframe": IN,
@@ -134,7 +140,8 @@ COMMANDS: dict[tuple[str, ...], Command] = {
     ("log", "info"): Command(("log", "info", "{file}"), {"file": IN, "--json": FLAG}),
     ("log", "report"): Command(
         ("log", "report", "{files}", "--out", "{out}", "--no-plots"),
-        {"files": IN, "--out": OUT, "--jobs": Num(1, 64, True), "--no-plots": FLAG, "--png": FLAG,
+        {"files": IN, "--out": OUT, "--jobs": Num(1, 64, True), "--scheduler": TEXT,
+         "--no-plots": FLAG, "--png": FLAG,
          "--attitude": CHOICE, "--strict": FLAG, "--tiltquad": FLAG, "--generic": FLAG},
         examples=6),
     ("log", "compare"): Command(

@@ -54,6 +54,9 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--jobs", type=number(1, 64, integer=True), default=None, metavar="N",
                    help="worker processes for batches (default: the number of cores, at "
                         "most 2)")
+    r.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the reports of a batch on a Dask scheduler, tcp://HOST:PORT "
+                        "(logs and DIR at the same paths on its workers)")
     r.add_argument("--no-plots", action="store_true", help="tables only (faster)")
     r.add_argument("--png", action="store_true",
                    help="also write the figures as PNG files for print (attitude.png, "
@@ -249,6 +252,10 @@ def _unique_names(paths: list[Path]) -> list[str]:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """``log report FILE... --out DIR``."""
+    if args.scheduler is not None:
+        from tiltquad_px4.campaign.executor import check_address
+
+        check_address(args.scheduler)
     files = expand_inputs(args.files)
     if len(files) == 1 and not args.files[0].is_dir():
         return _report_single(files[0], args)
@@ -259,13 +266,21 @@ def cmd_report(args: argparse.Namespace) -> int:
     n_jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
     if n_jobs < 1:
         raise UserError(f"--jobs {args.jobs}: must be at least 1")
+    fleet = None
+    if args.scheduler is not None:
+        from tiltquad_px4.campaign.fleet import open_fleet
+
+        fleet = open_fleet(args.scheduler)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{args.out}: cannot create the output folder: "
                         f"{exc.strerror or exc}") from exc
-    results = _run_batch(jobs, n_jobs)
+    results = _run_batch(jobs, n_jobs, fleet)
     rows = _write_batch(args.out, files, names, results)
+    from tiltquad_px4.campaign.fleet import write_summary_table
+
+    write_summary_table(args.out, rows)
     print(_summary(rows))
     failed = [r for r in rows if r.get("error")]
     print(f"{len(rows) - len(failed)} of {len(rows)} logs reported -> {args.out / 'index.html'}",
@@ -315,11 +330,13 @@ def _batch_results(jobs: list[ReportJob],
     return (f.result() for f in as_completed(futures)), pool
 
 
-def _run_batch(jobs: list[ReportJob], n_jobs: int) -> dict[str, tuple[Any, str | None]]:
-    """Run the jobs (in ``n_jobs`` worker processes), reporting each as it finishes;
-    path -> (metrics, error)."""
+def _run_batch(jobs: list[ReportJob], n_jobs: int,
+               fleet: Any = None) -> dict[str, tuple[Any, str | None]]:
+    """Run the jobs (in ``n_jobs`` worker processes, or on the Dask ``fleet``), reporting each
+    as it finishes; path -> (metrics, error)."""
     results: dict[str, tuple[Any, str | None]] = {}
-    iterator, pool = _batch_results(jobs, n_jobs)
+    iterator, pool = ((fleet.results(_report_worker, jobs), fleet) if fleet is not None
+                      else _batch_results(jobs, n_jobs))
     try:
         for done, (path, m, err, dt) in enumerate(iterator, start=1):
             results[path] = (m, err)

@@ -22,7 +22,8 @@ from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
 
-__all__ = ["add_live_options", "build_config", "cmd_run", "cmd_scenarios", "live_port",
+__all__ = ["add_live_options", "build_config", "cmd_campaign", "cmd_run", "cmd_scenarios",
+           "live_port",
            "MAX_DURATION_S", "RATE_RANGE_HZ", "register", "summary"]
 
 #: the longest scenario ``sim run`` accepts, s (the thesis' longest is 36 s)
@@ -85,6 +86,33 @@ def register(sub: Any) -> None:
 
     p = ssub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=cmd_scenarios)
+    _add_campaign(ssub)
+
+
+def _add_campaign(ssub: Any) -> None:
+    p = ssub.add_parser(
+        "campaign", help="Monte Carlo campaign: DIR/results.parquet and DIR/summary.html",
+        description="Fly the samples of a campaign file (or the built-in aliv3-robustness): "
+                    "drawn vehicle and sensor parameters, wind, pass criteria; in this "
+                    "process, a local Dask cluster (--workers) or a Dask scheduler "
+                    "(--scheduler). Writes DIR/results.parquet (one row per sample and "
+                    "scenario), DIR/summary.html and DIR/worst/*.toml.")
+    p.add_argument("file", type=path_word("a campaign name or TOML file"), metavar="FILE",
+                   help="campaign TOML file or built-in name (aliv3-robustness)")
+    p.add_argument("--out", type=output_folder, required=True, metavar="DIR",
+                   help="output folder")
+    p.add_argument("--samples", type=number(1, 1_000_000, integer=True), metavar="N",
+                   help="number of samples (default: the file's)")
+    p.add_argument("--workers", type=number(1, 256, integer=True), metavar="N",
+                   help="a local Dask cluster of N worker processes on 127.0.0.1 (default: "
+                        "this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler, tcp://HOST:PORT")
+    p.add_argument("--engine", choices=("sequential", "batch"), default="sequential",
+                   help="sequential (one simulation per sample, as sim run; default) or "
+                        "batch (the samples of a chunk together in compiled code)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_campaign)
 
 
 def add_live_options(p: argparse.ArgumentParser) -> None:
@@ -144,6 +172,44 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}/run.mcap, {args.out}/metrics.json"
           + ("" if args.no_plots else " and PNG plots"), file=sys.stderr)
     return 0
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tiltquad_px4.campaign import load_campaign
+    from tiltquad_px4.campaign.run import run_campaign
+
+    if args.scheduler is not None and args.workers is not None:
+        raise UserError("--workers: a local cluster, not with --scheduler")
+    campaign = load_campaign(args.file)
+    n = args.samples or campaign.samples
+    outcome = run_campaign(
+        campaign, Path(args.out), engine=args.engine, samples=args.samples,
+        workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
+        on_ready=lambda where: print(f"{campaign.name}: {n} samples x "
+                                     f"{len(campaign.scenarios)} scenarios on {where}",
+                                     file=sys.stderr))
+    print(_campaign_summary(outcome))
+    return 0
+
+
+def _campaign_summary(outcome: Any) -> str:
+    """The terminal lines of a finished campaign: pass rate, the top of the ranking."""
+    from tiltquad_px4.campaign.analysis import by_sample, pass_rate, sensitivity
+    from tiltquad_px4.campaign.results import read_results
+
+    samples = by_sample(read_results(outcome.out / "results.parquet"))
+    pr = pass_rate(samples)
+    lines = [f"pass rate {100 * pr.rate:.1f} % ({pr.passed} of {pr.total} samples; 95 % "
+             f"interval {100 * pr.low:.1f}-{100 * pr.high:.1f} %)"]
+    ranking = sensitivity(samples)[:3]
+    if ranking:
+        lines.append("drives the margin: " + ", ".join(
+            f"{s.parameter} (rho {s.rho_margin:+.2f})" for s in ranking))
+    lines.append(f"wrote {outcome.out}/results.parquet ({outcome.rows} rows), "
+                 f"{outcome.out}/summary.html")
+    return "\n".join(lines)
 
 
 def _scenario(name: str):
