@@ -47,12 +47,14 @@ nav:
       - Mixers and airframes: guide/mixer.md
       - Controllers and estimators: guide/control.md
       - Simulator and demo: guide/sim.md
+      - Campaigns: guide/campaign.md
       - PX4 SITL: guide/sitl.md
       - Flight logs: guide/log.md
       - Python API: guide/python.md
   - File formats:
       - Vehicle TOML: formats/vehicle.md
       - Scenario TOML: formats/scenario.md
+      - Campaign TOML: formats/campaign.md
       - metrics.json: formats/metrics.md
       - Recording channels: formats/recording.md
   - Architecture: architecture.md

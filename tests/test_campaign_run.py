@@ -204,3 +204,42 @@ def test_fleet_log_report_on_dask_equals_the_local_batch(shared_dir, dask_cluste
     _same(sorted(a, key=lambda r: r["log"]), sorted(b, key=lambda r: r["log"]))
     assert (remote / "index.html").is_file()
     assert (remote / "pyulog__sample_log_small_ulg" / "report.html").is_file()
+
+
+@pytest.mark.slow
+def test_a_local_dask_cluster_gives_the_local_rows(local_run, tmp_path):
+    out = tmp_path / "workers"
+    code, _, err = _cli("sim", "campaign", str(QUICK), "--out", str(out), "--workers", "2",
+                        "--no-progress")
+    assert code == 0, err
+    assert "a local Dask cluster of 2 processes" in err
+    _same(_table(out / "results.parquet"), _table(local_run / "results.parquet"))
+
+
+def test_batch_engine_rows_carry_the_same_samples(local_run, tmp_path):
+    """The batched closed loop, when the build has it: the same samples, seeds and drawn
+    parameters, and every metrics.json key of the single run (its agreement with the
+    single-run simulator, per sample, is the batch loop's own test)."""
+    pytest.importorskip("tiltquad_px4.sim.batch")
+    out = tmp_path / "batch"
+    code, _, err = _cli("sim", "campaign", str(QUICK), "--out", str(out), "--engine", "batch",
+                        "--no-progress")
+    assert code == 0, err
+    seq, bat = _table(local_run / "results.parquet"), _table(out / "results.parquet")
+    assert [r["sample"] for r in bat] == [r["sample"] for r in seq]
+    for a, b in zip(seq, bat):
+        assert b["engine"] == "batch" and b["seed"] == a["seed"]
+        assert {k: v for k, v in a.items() if k.startswith("param.")} == \
+            {k: v for k, v in b.items() if k.startswith("param.")}
+        missing = {k for k in a if k.startswith("metric.step")} - set(b)
+        assert not missing, missing
+
+
+def test_batch_engine_missing_is_a_clear_error(tmp_path):
+    from tiltquad_px4.campaign.engine import batch_available
+
+    if batch_available():
+        pytest.skip("this build has the batched closed loop")
+    code, _, err = _cli("sim", "campaign", str(QUICK), "--out", str(tmp_path / "o"), "--engine",
+                        "batch", "--no-progress")
+    assert code == 2 and "--engine batch" in err and not (tmp_path / "o").exists()

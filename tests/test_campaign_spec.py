@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.stats import norm
 
 from tiltquad_px4.campaign import load_campaign
 from tiltquad_px4.campaign.criteria import evaluate, longest_run_s
@@ -115,7 +116,7 @@ def test_draws_follow_their_distributions(doc):
     assert np.std(mass) == pytest.approx(0.05 / math.sqrt(3), rel=0.05)   # uniform's sigma
     f = np.array([x.draws["inertia"] for x in s])
     assert f.min() >= 0.8 - 1e-12 and f.max() <= 1.2 + 1e-12            # clipped at 2 sigma
-    from scipy.stats import norm                    # clipped: the tails sit on the bounds
+    # clipped: the tails sit on the bounds
     tail = norm.sf(2.0)
     var = (1 - 2 * 2 * norm.pdf(2.0) - 2 * tail) + 4 * 2 * tail
     assert np.std(f) == pytest.approx(0.1 * math.sqrt(var), rel=0.04)
@@ -190,9 +191,8 @@ def test_flatten_names_every_step_and_drops_wall_time():
     assert math.isnan(f["metric.step0.roll.settling_time_s"])
 
 
-def test_example_in_the_format_page_parses():
+def test_example_in_the_format_page_parses(tmp_path):
     text = (Path(__file__).resolve().parents[1] / "docs" / "formats" / "campaign.md").read_text()
-    block = text.split("```toml", 1)[1].split("```", 1)[0]
-    import tomllib
-    c = parse_campaign(tomllib.loads(block), "campaign.md")
+    (tmp_path / "example.toml").write_text(text.split("```toml", 1)[1].split("```", 1)[0])
+    c = load_campaign(tmp_path / "example.toml")
     assert c.parameters and c.scenarios

@@ -40,7 +40,7 @@ def replay_command(spec: EngineSpec, sample: dict[str, Any], scenario: str, vehi
              "--seed", str(sample["seed"])]
     if spec.campaign.weights != "tuned":
         words += ["--weights", spec.campaign.weights]
-    words += ["--out", f"replay-{sample['sample']}-{scenario}"]
+    words += ["--out", f"replay-{sample['sample']}-{Path(scenario).stem}"]
     return shlex.join(words)
 
 
