@@ -113,7 +113,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
          "--json": FLAG, "--live": FLAG, "--live-port": Num(0, 65535, True)}, examples=8),
     ("sim", "scenarios"): Command(("sim", "scenarios"), {}),
     ("sim", "campaign"): Command(
-        ("sim", "campaign", "aliv3-robustness", "--out", "{out}", "--no-progress"),
+        ("sim", "campaign", "{file}", "--out", "{out}", "--no-progress"),
         {"file": IN, "--out": OUT, "--samples": Num(1, 1_000_000, True),
          "--workers": Num(1, 256, True), "--scheduler": TEXT, "--engine": CHOICE,
          "--no-progress": FLAG}, hostile_only=True, examples=4, seconds=15.0,
@@ -194,6 +194,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     """Valid quick inputs and hostile files, made once."""
     d = tmp_path_factory.mktemp("inputs")
     (d / "short.toml").write_text(SHORT_SCENARIO)
+    (d / "campaign.toml").write_text('name = "c"\nscenarios = ["short.toml"]\nsamples = 1\n')
     with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
         assert main(["sim", "run", str(d / "short.toml"), "--out", str(d / "sim"),
                      "--no-plots"]) == 0
@@ -204,7 +205,8 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     (build / "bin" / "px4").write_text("#!/bin/sh\nexit 1\n")
     (build / "bin" / "px4").chmod(0o755)
     files = {"mixer": MIXERS / "tilt_quad.main.mix", "mixer8": MIXERS / "tilt_quad_main8.main.mix",
-             "scenario": d / "short.toml", "mcap": mcap, "px4": build}
+             "scenario": d / "short.toml", "mcap": mcap, "px4": build,
+             "campaign": d / "campaign.toml"}
     (d / "folder").mkdir()
     (d / "folder.mcap").mkdir()
     files["folder"], files["folder.mcap"] = d / "folder", d / "folder.mcap"
@@ -221,6 +223,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
 
 VALID = {"files": "mixer", "file": "mixer", "a": "mixer", "b": "mixer8", "scenario": "scenario"}
 LOG_VALID = {"files": "mcap", "file": "mcap", "a": "mcap", "b": "mcap"}
+CAMPAIGN_VALID = {"file": "campaign"}
 NOT_THERE = ["missing", "missing.toml", "missing.mcap", "no/such/folder/x.mix"]
 
 
@@ -334,7 +337,8 @@ def tree(root: Path) -> set[str]:
 def fill(command: Command, option: str, value: str | None, inputs, cwd: Path,
          joined: bool) -> tuple[list[str], list[Path]]:
     """The argv of one case and the output paths it names."""
-    valid = dict(VALID, **(LOG_VALID if command.base[0] == "log" else {}))
+    valid = dict(VALID, **(LOG_VALID if command.base[0] == "log" else {}),
+                 **(CAMPAIGN_VALID if command.base[:2] == ("sim", "campaign") else {}))
     words, outs = [], []
     for w in command.base:
         if w.startswith("{"):
