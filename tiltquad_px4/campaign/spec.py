@@ -9,7 +9,6 @@ all of them), ``noise_scale`` (the factor on every sensor noise of the vehicle) 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.gnc.control import WEIGHT_SETS
+from tiltquad_px4.model.vehicle import TableReader as _Table
 
 __all__ = ["BUILTIN_CAMPAIGNS", "Campaign", "Criteria", "DISTRIBUTIONS", "ENGINES",
            "GUST_SHAPES", "load_campaign", "MAX_SAMPLES", "Parameter", "parse_campaign",
@@ -116,78 +116,10 @@ class Campaign:
         return self.criteria.get(scenario, DEFAULT_CRITERIA.get(scenario, Criteria()))
 
 
-def _kind(v: Any) -> str:
-    return {dict: "a table", list: "a list", str: "a string", bool: "a boolean"}.get(
-        type(v), type(v).__name__)
-
-
-class _Table:
-    """One table of a campaign file; each read marks its key, and every error names the file
-    and the dotted key (:meth:`done` refuses the keys nobody read)."""
-
-    def __init__(self, source: str, where: str, value: Any) -> None:
-        self.source, self.where = source, where
-        if not isinstance(value, dict):
-            self.fail(where, f"must be a table, got {_kind(value)}")
-        self.table: dict[str, Any] = value
-        self.read: set[str] = set()
-
-    def fail(self, key: str, problem: str) -> None:
-        raise UserError(f"{self.source}: {key}: {problem}")
-
-    def key(self, name: str) -> str:
-        return f"{self.where}.{name}" if self.where else name
-
-    def raw(self, name: str) -> Any:
-        if name not in self.table:
-            self.fail(self.key(name), "missing key")
-        self.read.add(name)
-        return self.table[name]
-
-    def string(self, name: str) -> str:
-        v = self.raw(name)
-        if not isinstance(v, str):
-            self.fail(self.key(name), f"must be a string, got {_kind(v)}")
-        return v
-
-    def choice(self, name: str, options: Any) -> str:
-        v = self.string(name)
-        if v not in options:
-            self.fail(self.key(name), f"must be one of {', '.join(options)}, got {v!r}")
-        return v
-
-    def number(self, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
-        v = self.raw(name)
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-        if not ok:
-            self.fail(self.key(name), f"must be a finite number, got {_kind(v)}")
-        if (positive and v <= 0) or (nonneg and v < 0):
-            self.fail(self.key(name), f"must be {'>' if positive else '>='} 0, got {v:g}")
-        return float(v)
-
-    def vector(self, name: str, *, nonneg: bool = False) -> tuple[float, float, float]:
-        v = self.raw(name)
-        good = isinstance(v, list) and len(v) == 3 and all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-            and (x >= 0 or not nonneg) for x in v)
-        if not good:
-            self.fail(self.key(name), "must be a list of 3 finite numbers"
-                      + (" >= 0" if nonneg else ""))
-        return tuple(float(x) for x in v)  # type: ignore[return-value]
-
-    def sub(self, name: str) -> _Table:
-        return _Table(self.source, self.key(name), self.raw(name))
-
-    def done(self) -> None:
-        extra = sorted(set(self.table) - self.read)
-        if extra:
-            self.fail(self.key(extra[0]), "unknown key")
-
-
 def _int(r: _Table, name: str, lo: int, hi: int) -> int:
     v = r.raw(name)
     if isinstance(v, bool) or not isinstance(v, int):
-        r.fail(r.key(name), f"must be an integer, got {_kind(v)}")
+        r.fail(r.key(name), f"must be an integer, got {v!r}")
     if not lo <= v <= hi:
         r.fail(r.key(name), f"must be in {lo}..{hi}, got {v}")
     return int(v)
@@ -239,7 +171,7 @@ def _read_criteria(r: _Table) -> Criteria:
         if k in r.table:
             v = r.raw(k)
             if not isinstance(v, bool):
-                r.fail(r.key(k), f"must be true or false, got {_kind(v)}")
+                r.fail(r.key(k), f"must be true or false, got {v!r}")
             vals[k] = v
     for k in ("max_tilt_deg", "saturation_max_s"):
         if k in r.table:
@@ -282,10 +214,10 @@ def parse_campaign(data: dict[str, Any], source: str) -> Campaign:
     chunk = _optional(r, "chunk", lambda n: _int(r, n, 1, 10_000), 8)
     weights = "tuned"
     if "controller" in r.table:
-        c = r.sub("controller")
+        c = r.table_at("controller")
         weights = _optional(c, "weights", lambda n: c.choice(n, sorted(WEIGHT_SETS)), "tuned")
         c.done()
-    wind = _read_wind(r.sub("wind")) if "wind" in r.table else Wind()
+    wind = _read_wind(r.table_at("wind")) if "wind" in r.table else Wind()
     params = []
     if "parameter" in r.table:
         raw = r.raw("parameter")
@@ -300,11 +232,11 @@ def parse_campaign(data: dict[str, Any], source: str) -> Campaign:
             r.fail(f"parameter[{i}].key", f"{k!r} is drawn twice")
     criteria = {}
     if "criteria" in r.table:
-        cr = r.sub("criteria")
+        cr = r.table_at("criteria")
         for s in list(cr.table):
             if s not in sc:
                 cr.fail(cr.key(s), "not one of the campaign's scenarios")
-            criteria[s] = _read_criteria(cr.sub(s))
+            criteria[s] = _read_criteria(cr.table_at(s))
         cr.done()
     r.done()
     sc = [_scenario_path(r, s, BUILTIN) for s in sc]
@@ -315,19 +247,16 @@ def parse_campaign(data: dict[str, Any], source: str) -> Campaign:
 def load_campaign(spec: str | Path) -> Campaign:
     """A built-in campaign by name (``aliv3-robustness``) or a campaign TOML file by path."""
     spec = str(spec)
-    if spec in BUILTIN_CAMPAIGNS:
-        text = resources.files("tiltquad_px4.campaign").joinpath(f"{spec}.toml").read_text(
-            encoding="utf-8")
-        return parse_campaign(_toml(text, spec), spec)
-    path = Path(spec)
-    if not path.is_file():
+    builtin = spec in BUILTIN_CAMPAIGNS
+    source: Any = (resources.files("tiltquad_px4.campaign") / f"{spec}.toml" if builtin
+                   else Path(spec))
+    if not builtin and not source.is_file():
         raise UserError(f"{spec}: no such campaign file, and not a built-in campaign "
                         f"({', '.join(BUILTIN_CAMPAIGNS)})")
     try:
-        text = path.read_text(encoding="utf-8")
+        return parse_campaign(_toml(source.read_text(encoding="utf-8"), spec), spec)
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{spec}: cannot read: {exc}") from None
-    return parse_campaign(_toml(text, spec), spec)
 
 
 def _toml(text: str, source: str) -> dict[str, Any]:

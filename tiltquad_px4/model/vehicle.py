@@ -317,6 +317,11 @@ def _tname(v: Any) -> str:
     )
 
 
+#: the checked reader of one TOML table (errors name the file and the dotted key), for the
+#: other TOML files read the same way (campaign files)
+TableReader = _Reader
+
+
 def _read_dataclass(r: _Reader, cls: type, **extra: Any) -> Any:
     """Read the numeric fields of ``cls`` (float or Vec3) from table ``r``."""
     values: dict[str, Any] = dict(extra)
