@@ -74,13 +74,18 @@ def _rates_table(rows: list[dict[str, Any]], scenarios: tuple[str, ...]) -> dict
         sel = [r for r in rows if r["scenario"] == sc]
         if not sel:
             continue
-        line: list[Any] = [sc, len(sel), _pct(pass_rate(sel).rate)]
+        line: list[Any] = [_name(sc), len(sel), _pct(pass_rate(sel).rate)]
         for c in crits:
             judged = [r for r in sel if r.get(f"pass.{c}") is not None]
             line.append(_pct(pass_rate(judged, f"pass.{c}").rate) if judged else "-")
         body.append(line)
     return {"table": {"head": ["scenario", "samples", "pass"] + crits, "rows": body,
                       "left": 1}}
+
+
+def _name(scenario: str) -> str:
+    """A scenario as the page shows it: a built-in name, or a file's name."""
+    return Path(scenario).name if scenario.endswith(".toml") else scenario
 
 
 def _pct(x: float) -> str:
@@ -107,7 +112,8 @@ def _worst_block(spec: EngineSpec, out: Path, samples: list[dict[str, Any]],
                          if k.startswith("pass.") and v is False})
         wind = sample_wind(spec.campaign, _sample_of(w))
         gust = "-" if wind["gust"] == "none" else f"{wind['gust']} {wind['gust_amplitude']:.2f} m/s"
-        body.append([w["sample"], w["worst"], w["worst_margin"], ", ".join(failed) or "-", gust,
+        body.append([w["sample"], _name(w["worst"]), w["worst_margin"],
+                     ", ".join(failed) or "-", gust,
                      replay_command(spec, w, w["worst"], paths[w["sample"]])])
     return [{"h2": "Worst samples"},
             {"p": "Each replays as one sim run with its vehicle file (drawn parameters and "
