@@ -196,3 +196,28 @@ def test_example_in_the_format_page_parses(tmp_path):
     (tmp_path / "example.toml").write_text(text.split("```toml", 1)[1].split("```", 1)[0])
     c = load_campaign(tmp_path / "example.toml")
     assert c.parameters and c.scenarios
+
+
+def test_the_sequential_engine_says_it_flies_without_wind(doc):
+    from tiltquad_px4.campaign.engine import wind_note
+
+    c = load_campaign("aliv3-robustness")
+    assert "without wind" in wind_note(EngineSpec(c, "sequential", doc))
+    assert wind_note(EngineSpec(c, "batch", doc)) is None
+    calm = parse_campaign(MINIMAL, "calm.toml")
+    assert wind_note(EngineSpec(calm, "sequential", doc)) is None
+
+
+def test_results_parts_join_across_scenarios_with_different_columns(tmp_path):
+    import pyarrow.parquet as pq
+
+    from tiltquad_px4.campaign.results import join_parts, write_part
+
+    write_part(tmp_path, [{"sample": 2, "scenario": "b", "metric.y": 1.0, "pass.x": None}])
+    write_part(tmp_path, [{"sample": 0, "scenario": "a", "metric.x": 0.5, "pass.x": True},
+                          {"sample": 0, "scenario": "b", "metric.y": 2.0, "pass.x": None}])
+    assert join_parts(tmp_path) == 3 and not (tmp_path / "parts").exists()
+    rows = pq.read_table(tmp_path / "results.parquet").to_pylist()
+    assert [(r["sample"], r["scenario"]) for r in rows] == [(0, "a"), (0, "b"), (2, "b")]
+    assert rows[0]["metric.y"] is None and rows[2]["metric.y"] == 1.0
+    assert rows[0]["pass.x"] is True and rows[1]["pass.x"] is None
