@@ -7,13 +7,9 @@ import json
 import math
 from typing import Any
 
-import numpy as np
-
 from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group, number
+from tiltquad_px4.cli.choices import WEIGHT_NAMES
 from tiltquad_px4.formatting import text_table
-from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
-from tiltquad_px4.model.linear import linearize
-from tiltquad_px4.model.vehicle import load_vehicle
 
 __all__ = ["cmd_design", "design_report", "register"]
 
@@ -27,7 +23,7 @@ def register(sub: Any) -> None:
                     "(us per state unit), closed-loop poles and loop-at-a-time margins at each "
                     "actuator with the actuator lags and the sampling delay.")
     add_vehicle_option(p)
-    p.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="tuned",
+    p.add_argument("--weights", choices=WEIGHT_NAMES, default="tuned",
                    help="weight set (default tuned; thesis-separate = eqs. 4.3.2-4.3.4, "
                         "thesis-estimators = eq. 4.5.1, thesis-bryson = eq. 4.3.1)")
     p.add_argument("--rate", type=number(1.0, 10000.0), default=40.0, metavar="HZ",
@@ -45,6 +41,11 @@ def _num(x: float) -> float | None:
 
 def design_report(vehicle: Any, weights_name: str, rate: float, ideal: bool) -> dict:
     """Gains, poles and margins of one weight set as a JSON-ready dict."""
+    import numpy as np
+
+    from tiltquad_px4.gnc.control import WEIGHT_SETS, design_lqr, loop_margins
+    from tiltquad_px4.model.linear import linearize
+
     lin = linearize(vehicle)
     w = WEIGHT_SETS[weights_name]
     d = design_lqr(lin.A, lin.B, w)
@@ -74,6 +75,8 @@ def design_report(vehicle: Any, weights_name: str, rate: float, ideal: bool) -> 
 
 
 def cmd_design(args: argparse.Namespace) -> int:
+    from tiltquad_px4.model.vehicle import load_vehicle
+
     v = load_vehicle(args.vehicle)
     rep = design_report(v, args.weights, args.rate, args.ideal)
     if args.json:

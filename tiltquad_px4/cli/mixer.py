@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tiltquad_px4.cli import (
     add_json_option,
@@ -15,20 +15,12 @@ from tiltquad_px4.cli import (
     output_folder,
     path_word,
 )
+from tiltquad_px4.cli.choices import LAYOUTS, PX4_TARGETS
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
-from tiltquad_px4.px4.generate import LAYOUTS, PX4_TARGETS, generate
-from tiltquad_px4.px4.mixer_compare import compare, format_comparison
-from tiltquad_px4.px4.mixer_file import (
-    N_CONTROL_GROUPS,
-    N_CONTROL_INDICES,
-    MixerFileError,
-    SimpleMixer,
-    control_name,
-    pwm_exact,
-    pwm_from_output,
-    read_mixer_file,
-)
+
+if TYPE_CHECKING:
+    from tiltquad_px4.px4.mixer_file import SimpleMixer
 
 __all__ = ["cmd_check", "cmd_compare", "cmd_eval", "cmd_generate", "cmd_show", "hil_value",
            "PWM_RANGE_US", "register"]
@@ -115,6 +107,8 @@ def _add_generate(msub: Any) -> None:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
+    from tiltquad_px4.px4.mixer_file import MixerFileError, read_mixer_file
+
     failed = False
     for path in args.files:
         try:
@@ -165,6 +159,8 @@ def _per_output(text: str, n: int, name: str) -> list[int]:
 
 
 def _controls(args: argparse.Namespace) -> dict[tuple[int, int], float]:
+    from tiltquad_px4.px4.mixer_file import N_CONTROL_GROUPS, N_CONTROL_INDICES
+
     ctl = {(0, 0): args.roll, (0, 1): args.pitch, (0, 2): args.yaw, (0, 3): args.thrust}
     for name, v in zip(("roll", "pitch", "yaw", "thrust"), ctl.values()):
         if not math.isfinite(v):
@@ -186,6 +182,14 @@ def _controls(args: argparse.Namespace) -> dict[tuple[int, int], float]:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from tiltquad_px4.px4.mixer_file import (
+        SimpleMixer,
+        control_name,
+        pwm_exact,
+        pwm_from_output,
+        read_mixer_file,
+    )
+
     mf = read_mixer_file(args.file)
     ctl = _controls(args)
     values = mf.evaluate(ctl)
@@ -249,6 +253,8 @@ def _o_cell(m: SimpleMixer) -> str:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    from tiltquad_px4.px4.mixer_file import SimpleMixer, control_name, read_mixer_file
+
     mf = read_mixer_file(args.file)
     used = mf.controls_used()
     if args.json:
@@ -281,6 +287,9 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from tiltquad_px4.px4.mixer_compare import compare, format_comparison
+    from tiltquad_px4.px4.mixer_file import read_mixer_file
+
     a, b = read_mixer_file(args.a), read_mixer_file(args.b)
     c = compare(a, b)
     if args.json:
@@ -297,6 +306,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
+    from tiltquad_px4.px4.generate import generate
+
     paths = generate(args.vehicle, args.out, px4=args.px4, layout=args.layout,
                      mixer_name=args.mixer_name, lateral=args.lateral_forces)
     for p in paths:

@@ -5,20 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group
 from tiltquad_px4.formatting import text_table
-from tiltquad_px4.model.linear import (
-    BV_ROWS,
-    EFFECTIVENESS_ROWS,
-    LinearModel,
-    hover_trim,
-    linearize,
-)
-from tiltquad_px4.model.vehicle import Vehicle, load_vehicle, vehicle_to_toml
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from tiltquad_px4.model.linear import LinearModel
+    from tiltquad_px4.model.vehicle import Vehicle
 
 
 def register(sub: Any) -> None:
@@ -91,6 +87,8 @@ def describe(v: Vehicle) -> str:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    from tiltquad_px4.model.vehicle import load_vehicle, vehicle_to_toml
+
     v = load_vehicle(args.vehicle)
     print(vehicle_to_toml(v) if args.toml else describe(v), end="\n" if not args.toml else "")
     return 0
@@ -98,6 +96,8 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def _trim_json(v: Vehicle, omega: np.ndarray, pwm: np.ndarray, angles: np.ndarray,
                thrust: np.ndarray) -> dict[str, Any]:
+    import numpy as np
+
     return {
         "omega0": float(np.mean(omega)),
         "omega": omega.tolist(),
@@ -110,6 +110,9 @@ def _trim_json(v: Vehicle, omega: np.ndarray, pwm: np.ndarray, angles: np.ndarra
 
 
 def cmd_trim(args: argparse.Namespace) -> int:
+    from tiltquad_px4.model.linear import hover_trim
+    from tiltquad_px4.model.vehicle import load_vehicle
+
     v = load_vehicle(args.vehicle)
     t = hover_trim(v)
     if args.json:
@@ -131,6 +134,8 @@ def cmd_trim(args: argparse.Namespace) -> int:
 
 def linear_json(v: Vehicle, lin: LinearModel) -> dict[str, Any]:
     """The JSON document of ``model linearize --json``."""
+    from tiltquad_px4.model.linear import BV_ROWS, EFFECTIVENESS_ROWS
+
     t = lin.trim
     return {
         "vehicle": v.name,
@@ -155,6 +160,11 @@ def linear_json(v: Vehicle, lin: LinearModel) -> dict[str, Any]:
 
 
 def cmd_linearize(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from tiltquad_px4.model.linear import BV_ROWS, linearize
+    from tiltquad_px4.model.vehicle import load_vehicle
+
     v = load_vehicle(args.vehicle)
     lin = linearize(v)
     if args.json:
@@ -183,4 +193,4 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["register", "add_vehicle_option", "describe", "linear_json", "hover_trim"]
+__all__ = ["register", "add_vehicle_option", "describe", "linear_json"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tiltquad_px4.cli import (
     add_vehicle_option,
@@ -15,12 +15,19 @@ from tiltquad_px4.cli import (
     path_word,
     seed,
 )
+from tiltquad_px4.cli.choices import (
+    CONTROLLERS,
+    DEFAULT_LIVE_PORT,
+    ESTIMATORS,
+    TILT_COMPENSATION,
+    WEIGHT_NAMES,
+)
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
-from tiltquad_px4.gnc.control import WEIGHT_SETS
-from tiltquad_px4.model.vehicle import load_vehicle
 from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
-from tiltquad_px4.sim.simulator import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
+
+if TYPE_CHECKING:
+    from tiltquad_px4.sim.simulator import SimConfig
 
 __all__ = ["add_live_options", "build_config", "cmd_run", "cmd_scenarios", "live_port",
            "MAX_DURATION_S", "RATE_RANGE_HZ", "register", "summary"]
@@ -66,7 +73,7 @@ def register(sub: Any) -> None:
                    metavar="FRACTION",
                    help="relative error of the model-aided KF's thrust model, e.g. 0.1 = "
                         "predicts 10 %% more thrust than the vehicle makes (default 0)")
-    p.add_argument("--weights", choices=sorted(WEIGHT_SETS), default="tuned",
+    p.add_argument("--weights", choices=WEIGHT_NAMES, default="tuned",
                    help="LQR weights (default tuned; thesis-separate = eqs. 4.3.2-4.3.4, "
                         "thesis-estimators = eq. 4.5.1)")
     rate = number(*RATE_RANGE_HZ)
@@ -89,8 +96,6 @@ def register(sub: Any) -> None:
 
 def add_live_options(p: argparse.ArgumentParser) -> None:
     """``--live`` and ``--live-port``: serve the recording's channels to Foxglove as it runs."""
-    from tiltquad_px4.recording.live import DEFAULT_LIVE_PORT
-
     p.add_argument("--live", action="store_true",
                    help="also serve the run's channels live on a Foxglove WebSocket server "
                         "at ws://127.0.0.1:PORT")
@@ -113,6 +118,9 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 def build_config(args: argparse.Namespace) -> SimConfig:
     """SimConfig from the command-line options."""
+    from tiltquad_px4.gnc.control import WEIGHT_SETS
+    from tiltquad_px4.sim.simulator import SimConfig
+
     return SimConfig(plant_rate=args.plant_rate, attitude_rate=args.attitude_rate,
                      altitude_rate=args.altitude_rate, controller=args.controller,
                      estimator=args.estimator, weights=WEIGHT_SETS[args.weights],
@@ -122,6 +130,7 @@ def build_config(args: argparse.Namespace) -> SimConfig:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from tiltquad_px4.model.vehicle import load_vehicle
     from tiltquad_px4.sim.run import run_to_folder
 
     vehicle = load_vehicle(args.vehicle)
