@@ -36,6 +36,7 @@ from tiltquad_px4.logs.results import (
     SpectrumPeak,
     StepResult,
 )
+from tiltquad_px4.logs.spectrum import welch_psd
 from tiltquad_px4.sim import metrics as mt
 
 __all__ = ["AXES", "LAG_MIN_CORRELATION", "MIN_EFFECTIVENESS_SHARE", "NAV_STATES",
@@ -517,8 +518,6 @@ def _sensor_spectrum(s: Signal, window: AnalysisWindow, unit: str,
                      ) -> tuple[SensorSpectrum, dict[str, Any]] | None:
     """Welch PSD of one 3-axis sensor (mean removed) over the window, resampled on a uniform
     grid (gaps bridged linearly); None when there are too few samples."""
-    from scipy.signal import welch
-
     inside = _mask(s.t, window.intervals)
     t = s.t[inside]
     if t.size < 64:
@@ -534,7 +533,7 @@ def _sensor_spectrum(s: Signal, window: AnalysisWindow, unit: str,
     grid = np.arange(t[0], t[-1], dt)
     x = np.column_stack([np.interp(grid, t, s.values[inside, k]) for k in range(3)])
     nper = int(min(1024, max(64, 2 ** int(math.log2(max(grid.size // 8, 64))))))
-    f, p = welch(x - x.mean(axis=0), fs=fs, nperseg=min(nper, grid.size), axis=0)
+    f, p = welch_psd(x - x.mean(axis=0), fs, min(nper, grid.size))
     peaks = {}
     band = f > 2.0
     for k, ax in enumerate(("x", "y", "z")):

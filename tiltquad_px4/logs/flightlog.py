@@ -240,7 +240,14 @@ TILTQUAD_OUTPUT_NAMES = ("motor1", "motor2", "motor3", "motor4", "phi2", "phi4",
 
 
 def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (ZYX, rad) of body->NED quaternions ``(n, 4)`` in (w, x, y, z) order."""
-    from tiltquad_px4.model.rotations import euler_from_quaternion as euler_rows
+    """Roll, pitch, yaw (ZYX, rad) of body->NED quaternions ``(n, 4)`` in (w, x, y, z) order.
 
-    return euler_rows(np.asarray(q, dtype=float).reshape(-1, 4))
+    The formulas of :func:`tiltquad_px4.model.rotations.euler_of` on whole columns (no
+    numba: a log reader has no loop to compile); NaN stays NaN, a sine of pitch beyond +-1
+    (rounding) is clipped.
+    """
+    w, x, y, z = np.asarray(q, dtype=float).reshape(-1, 4).T
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])

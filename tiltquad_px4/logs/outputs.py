@@ -7,8 +7,8 @@ import numpy as np
 
 from tiltquad_px4.logs.flightlog import TILTQUAD_OUTPUT_NAMES
 
-__all__ = ["MAV_TYPES", "is_tiltquad_airframe", "on_time_base", "output_names",
-           "tiltquad_autostarts", "used_channels"]
+__all__ = ["MAV_TYPES", "TILTQUAD_AUTOSTARTS", "is_tiltquad_airframe", "on_time_base",
+           "output_names", "tiltquad_autostarts", "used_channels"]
 
 #: MAV_TYPE -> vehicle type
 MAV_TYPES = {1: "fixed-wing", 2: "quadrotor", 3: "coaxial", 4: "helicopter", 13: "hexarotor",
@@ -17,15 +17,16 @@ MAV_TYPES = {1: "fixed-wing", 2: "quadrotor", 3: "coaxial", 4: "helicopter", 13:
              10: "ground rover", 12: "submarine"}
 
 
+#: SYS_AUTOSTART of our airframes, ``tiltquad_px4.px4.generate``'s ``LEGACY_AUTOSTART`` and
+#: ``MODERN_AUTOSTART`` (the generator imports the model and scipy, which a log reader does
+#: not need; a test keeps the two equal)
+TILTQUAD_AUTOSTARTS = frozenset({4100, 14100})
+
+
 def tiltquad_autostarts() -> frozenset[int]:
     """SYS_AUTOSTART numbers of our airframes: the public Tilt-Quadrotor (4100, PX4 PR #9496,
     also what the legacy generator writes) and the generator's modern one (14100)."""
-    try:
-        from tiltquad_px4.px4.generate import LEGACY_AUTOSTART, MODERN_AUTOSTART
-
-        return frozenset({LEGACY_AUTOSTART, MODERN_AUTOSTART})
-    except ImportError:  # generator not installed: its documented numbers
-        return frozenset({4100, 14100})
+    return TILTQUAD_AUTOSTARTS
 
 
 def is_tiltquad_airframe(params: dict) -> bool:

@@ -272,7 +272,6 @@ def render_report(log: FlightLog, an: Analysis, plots: bool = True,
 def warm_up(tlogs: bool = False, plots: bool = True) -> None:
     """Import the heavy libraries once (before forking batch workers, so they share them)."""
     import pyulog  # noqa: F401
-    import scipy.signal  # noqa: F401
 
     if plots:
         from tiltquad_px4.pages.render import preload
