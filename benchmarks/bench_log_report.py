@@ -1,10 +1,11 @@
 """Benchmark: ``log report`` on the largest shared ULog against pyulog's parse of it.
 
-Target: report time, plots included, <= 3x the time of ``pyulog.ULog(path)`` on the
-same file, measured in the same run. Both are timed in this process after one warm-up of
-each (imports and font loading excluded from both), median of several alternating runs.
-Also printed: peak memory of a report (tracemalloc and the process's max RSS), the cold
-command-line times, and a batch over the shared folder with one and with two workers.
+Targets, measured in the same run: ``tiltquad-px4 log report FILE --out DIR`` as a whole
+process (interpreter start, imports, the interactive page) <= 3x a
+``python -c "from pyulog import ULog; ULog(FILE)"`` process, medians of alternating runs;
+in this process, after one warm-up of each, the report <= 2x ``pyulog.ULog(path)``; the
+page <= 5 MB. Also printed: peak memory of a report (tracemalloc and the process's max
+RSS) and a batch over the shared folder with one and with two workers.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_log_report.py [--repeat N] [--results FILE]``
 """
@@ -25,7 +26,9 @@ from pathlib import Path
 from _results import Target, add_results_option, write_results
 
 REPO = Path(__file__).resolve().parents[1]
-TARGET_RATIO = 3.0
+TARGET_RATIO = 2.0          # in-process report / parse
+TARGET_COLD_RATIO = 3.0     # whole processes
+TARGET_PAGE_KB = 5000.0
 
 
 def shared_logs() -> Path:
@@ -93,16 +96,27 @@ def _timed(cmd: list[str], env: dict, quiet: bool = True) -> float:
     return time.perf_counter() - t0
 
 
-def command_line(big: Path, logs: Path, out: Path) -> dict:
-    """Cold command-line times (interpreter start and imports included) and a batch."""
+def command_line(big: Path, logs: Path, out: Path, repeat: int) -> dict:
+    """Whole-process times (interpreter start and imports included), medians of
+    alternating runs, and a batch."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    cold_parse = _timed([sys.executable, "-c", f"from pyulog import ULog; ULog({str(big)!r})"],
-                        env, quiet=False)
-    cold_report = _timed([sys.executable, "-m", "tiltquad_px4", "log", "report", str(big),
-                          "--out", str(out / "cli")], env)
-    print(f"cold command line (interpreter start and imports included): "
-          f"pyulog {cold_parse:.2f} s, log report {cold_report:.2f} s")
-    fig = {"cold_parse_s": cold_parse, "cold_report_s": cold_report}
+    parse_cmd = [sys.executable, "-c", f"from pyulog import ULog; ULog({str(big)!r})"]
+    report_cmd = [sys.executable, "-m", "tiltquad_px4", "log", "report", str(big),
+                  "--out", str(out / "cli")]
+    _timed(parse_cmd, env)
+    _timed(report_cmd, env)                  # byte-code and file cache warm for both
+    parses, reports = [], []
+    for _ in range(repeat):
+        parses.append(_timed(parse_cmd, env))
+        reports.append(_timed(report_cmd, env))
+    cold_parse, cold_report = statistics.median(parses), statistics.median(reports)
+    ratio = cold_report / cold_parse
+    print(f"whole processes (interpreter start and imports included), medians of {repeat}: "
+          f"pyulog {cold_parse:.2f} s, log report {cold_report:.2f} s, ratio {ratio:.2f} "
+          f"(target <= {TARGET_COLD_RATIO:.1f}) -> "
+          f"{'PASS' if ratio <= TARGET_COLD_RATIO else 'FAIL'}")
+    fig = {"cold_parse_s": cold_parse, "cold_report_s": cold_report,
+           "cold_report_to_parse_ratio": ratio}
     n_logs = sum(1 for p in logs.iterdir() if p.suffix in (".ulg", ".tlog", ".mcap"))
     fig["batch_logs"] = n_logs
     for jobs in (1, 2):
@@ -129,9 +143,12 @@ def main() -> int:
         fig.update(parse_vs_report(big, small, out, args.repeat))
         fig.update(memory(big, out))
         if not args.no_cli:
-            fig.update(command_line(big, logs, out))
-    ok = write_results(args.results, "bench_log_report", fig,
-                       [Target("report_to_parse_ratio", "<=", TARGET_RATIO)],
+            fig.update(command_line(big, logs, out, args.repeat))
+    targets = [Target("report_to_parse_ratio", "<=", TARGET_RATIO),
+               Target("report_html_kb", "<=", TARGET_PAGE_KB)]
+    if not args.no_cli:
+        targets.append(Target("cold_report_to_parse_ratio", "<=", TARGET_COLD_RATIO))
+    ok = write_results(args.results, "bench_log_report", fig, targets,
                        {"repeat": args.repeat, "cli": not args.no_cli})
     return 0 if ok else 1
 
