@@ -51,6 +51,8 @@ def _number(v: Any) -> float:
 
 
 def _integer(v: Any) -> int | None:
+    if type(v) is int:
+        return v
     if v is None:
         return None
     if isinstance(v, float) and math.isnan(v):
@@ -72,8 +74,12 @@ def _finite(xs: list[float]) -> list[float]:
 
 def _array(v: Any) -> list[float]:
     if type(v) is list or type(v) is tuple:
-        return _finite(list(map(float, v)))
-    return _finite(np.asarray(v, dtype=float).ravel().tolist())
+        xs = list(map(float, v))
+    else:
+        xs = np.asarray(v, dtype=float).ravel().tolist()
+    if not math.isfinite(sum(xs)):
+        _finite(xs)
+    return xs
 
 
 _ENCODE = {"number": _number, "integer": _integer, "array": _array}
@@ -128,10 +134,12 @@ class Recorder:
         self._fields = {
             t: {n: _ENCODE[f.kind] for n, f in c.fields.items()} for t, c in self.channels.items()
         }
-        # channels whose fields are all numbers take a shorter path in write()
-        self._numbers_only = {
-            t: all(f.kind == "number" for f in c.fields.values())
-            for t, c in self.channels.items()
+        # per topic: field encoders, field names, whether all are numbers (a shorter path in
+        # write()); one look-up per message
+        self._specs = {
+            t: (enc, frozenset(enc), all(f.kind == "number" for f in self.channels[t].fields
+                                         .values()))
+            for t, enc in self._fields.items()
         }
         self._context = foxglove.Context()
         self._server = None
@@ -212,19 +220,22 @@ class Recorder:
         """
         if self._closed:
             raise ValueError(f"{self.path}: recorder is closed")
-        encoders = self._fields.get(topic)
-        if encoders is None:
+        spec = self._specs.get(topic)
+        if spec is None:
             self._channel(topic)  # raises the unknown-topic error
             raise AssertionError("unreachable")
-        if not values.keys() <= encoders.keys():
+        encoders, names, numbers_only = spec
+        if not values.keys() <= names:
             name = next(n for n in values if n not in encoders)
             raise ValueError(
                 f"unknown field {name!r} for topic {topic}; known: {', '.join(encoders)}"
             )
         try:
-            if self._numbers_only[topic]:
-                msg: dict[str, Any] = dict(zip(values, _finite(list(map(float,
-                                                                        values.values())))))
+            if numbers_only:
+                xs = list(map(float, values.values()))
+                if not math.isfinite(sum(xs)):
+                    _finite(xs)
+                msg: dict[str, Any] = dict(zip(values, xs))
             else:
                 msg = {name: encoders[name](value) for name, value in values.items()}
         except ValueError as exc:
@@ -232,7 +243,12 @@ class Recorder:
         ns = round(t_s * 1e9)
         if ns < 0:
             raise ValueError(f"negative time {t_s} s on {topic}")
-        self._log(topic, ns, msg)
+        log = self._loggers.get(topic)
+        if log is None:
+            self._channel(topic)
+            log = self._loggers[topic]
+        log(orjson.dumps(msg), ns, None)
+        self.message_count += 1
         if self._scene is not None and topic in self._scene_topics:
             for s_topic, s_ns, s_msg in self._scene.observe(topic, ns, msg):
                 self._log(s_topic, s_ns, s_msg)
