@@ -1,9 +1,12 @@
 """Bridge throughput: lockstep steps/s over TCP on 127.0.0.1 and the bridge's own cost per step.
 
-Run:  python benchmarks/bench_bridge.py [--sim-seconds 10] [--repeat 3] [--results FILE]
+Run:  python benchmarks/bench_bridge.py [--sim-seconds 10] [--repeat 3] [--px4 BUILD]
+      [--results FILE]
 Targets: bridge cost <= 100 us per lockstep step (MAVLink encoding/decoding, socket,
 lockstep bookkeeping) and bridge + plant >= 2,500 steps/s (10x real time at 250 Hz), so that
-PX4, not the bridge, sets the pace.
+PX4, not the bridge, sets the pace; with recording on, bridge + plant >= 4,500 steps/s
+against the lean peer; with ``--px4 BUILD`` (a PX4 SITL build folder), ``sitl run`` against
+real PX4 >= 3,000 lockstep steps/s with recording on.
 
 Each configuration runs ``--repeat`` times and the best figures are reported (the machine is
 shared; CPU time per step of the same code varies by a factor of two with load).
@@ -331,7 +334,54 @@ def baselines(v, args, tmp: Path, both_us: float, lean_own: float) -> dict:
 
 
 TARGETS = [Target("lean_own_cost_us", "<=", 100.0),
-           Target("lean_capacity_steps_per_s", ">=", 2500.0)]
+           Target("lean_capacity_steps_per_s", ">=", 2500.0),
+           Target("lean_recording_on_capacity_steps_per_s", ">=", 4500.0)]
+PX4_TARGET = Target("px4_steps_per_s", ">=", 3000.0)
+
+
+def real_px4(build: str, instance: int, workdir: Path, repeat: int) -> dict:
+    """``tiltquad-px4 sitl run`` against a real PX4 SITL build (recording on, no report):
+    the best lockstep speed of ``repeat`` runs and the bridge thread's CPU per step."""
+    import json
+
+    runs = []
+    for k in range(repeat):
+        out = workdir / f"px4-{k}"
+        cmd = [sys.executable, "-m", "tiltquad_px4", "sitl", "run", "--px4", build, "--out",
+               str(out), "--instance", str(instance), "--no-report"]
+        subprocess.run(cmd, env=dict(os.environ, PYTHONPATH=str(REPO)), check=False,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=900)
+        try:
+            doc = json.loads((out / "run.json").read_text(encoding="utf-8"))
+            runs.append({"outcome": doc["outcome"], **{key: doc["bridge"][0][key] for key in (
+                "steps", "steps_per_second", "cpu_us_per_step", "stalls")},
+                "wait_for_px4_us_per_step": _mean_wait_us(out / "bridge.mcap")})
+        except (OSError, ValueError, KeyError, IndexError):
+            runs.append({"outcome": "no run.json or no session"})
+    flown = [r for r in runs if "steps_per_second" in r]
+    if not flown:
+        print(f"real PX4 ({build}): no session in {repeat} runs: {runs}")
+        return {"px4_runs": runs}
+    best = max(flown, key=lambda r: r["steps_per_second"])
+    wall_us = 1e6 / best["steps_per_second"]
+    print(f"real PX4 SITL, sitl run with recording: {best['steps_per_second']:7.0f} lockstep "
+          f"steps/s ({wall_us:5.0f} us per step, of it the bridge thread "
+          f"{best['cpu_us_per_step']:5.0f} us CPU and {best['wait_for_px4_us_per_step']:5.0f} "
+          f"us waiting for PX4's reply; the rest the bridge was not running) -> "
+          f"{'PASS' if best['steps_per_second'] >= PX4_TARGET.limit else 'FAIL'} "
+          f"(target >= {PX4_TARGET.limit:.0f})")
+    return {"px4_steps_per_s": best["steps_per_second"],
+            "px4_bridge_cpu_us_per_step": best["cpu_us_per_step"],
+            "px4_wait_us_per_step": best["wait_for_px4_us_per_step"],
+            "px4_wall_us_per_step": wall_us, "px4_runs": runs}
+
+
+def _mean_wait_us(mcap: Path) -> float:
+    """Mean wall time per step the bridge waited for PX4's reply (its /bridge/lockstep)."""
+    from tiltquad_px4.recording import read_recording
+
+    wait = np.asarray(read_recording(mcap)["/bridge/lockstep"]["wall_wait_s"], dtype=float)
+    return float(np.nanmean(wait) * 1e6)
 
 
 def main() -> int:
@@ -341,6 +391,10 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3,
                     help="runs per configuration; the best is reported (the machine is "
                          "shared: CPU time per step varies with load)")
+    ap.add_argument("--px4", default=None, metavar="BUILD",
+                    help="also fly 'sitl run' against this PX4 SITL build folder")
+    ap.add_argument("--instance", type=int, default=1,
+                    help="PX4 instance of the --px4 runs (default 1)")
     add_results_option(ap, "bench_bridge")
     args = ap.parse_args()
     v = load_vehicle("aliv3")
@@ -356,11 +410,18 @@ def main() -> int:
         fig["lean_own_cost_us"] = lean["own_cost_us"]
         fig["lean_capacity_steps_per_s"] = lean["capacity_steps_per_s"]
         fig["lean_steps_per_s"] = lean["steps_per_s"]
+        rec_on = fig["runs"]["lean_recording_on"]
+        fig["lean_recording_on_capacity_steps_per_s"] = rec_on["capacity_steps_per_s"]
+        fig["lean_recording_on_steps_per_s"] = rec_on["steps_per_s"]
         fig["baselines"] = baselines(v, args, Path(tmp), both_us, lean["own_cost_us"])
-    ok = write_results(args.results, "bench_bridge", fig, TARGETS,
-                       {"sim_seconds": args.sim_seconds, "repeat": args.repeat})
-    print(f"targets (lean, no recording, default scheduling): own cost <= 100 us, "
-          f"bridge + plant >= 2500 steps/s: {'met' if ok else 'NOT met'}")
+        if args.px4:
+            fig.update(real_px4(args.px4, args.instance, Path(tmp), args.repeat))
+    targets = TARGETS + ([PX4_TARGET] if args.px4 else [])
+    ok = write_results(args.results, "bench_bridge", fig, targets,
+                       {"sim_seconds": args.sim_seconds, "repeat": args.repeat,
+                        "px4": args.px4})
+    print("targets: " + ", ".join(f"{t.figure} {t.op} {t.limit:g}" for t in targets)
+          + f": {'all met' if ok else 'NOT all met'}")
     return 0 if ok else 1
 
 

@@ -8,11 +8,21 @@ right-hand side, one call per 1 ms plant step, actuator hold rules applied betwe
 
 Columns: real-time factor of the loop alone (messages dropped), and with the MCAP recording
 (``sim run`` writes one); the solve_ivp loop is timed on the first seconds of attitude-steps.
+
+As a user meets it: ``tiltquad-px4 sim run attitude-steps --out DIR`` as a whole process
+(interpreter start, imports, numba's cache, the run, the recording read back, metrics.json,
+the plots), median of ``--repeat`` runs: target >= 15x real time. Its parts are timed in a
+fresh process of their own (CPU time of each phase).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -32,6 +42,79 @@ from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 from tiltquad_px4.sim.simulator import SimConfig, Simulation
 
 TARGET = 20.0
+TARGET_PROCESS = 15.0
+REPO = Path(__file__).resolve().parents[1]
+
+_PARTS = """
+import json, sys, tempfile, time
+from pathlib import Path
+parts, t0 = {}, time.process_time()
+def lap(name):
+    global t0
+    t = time.process_time(); parts[name] = t - t0; t0 = t
+import numpy, numba, scipy.linalg, scipy.optimize
+lap("import numpy, numba, scipy")
+from tiltquad_px4.model.vehicle import load_vehicle
+from tiltquad_px4.recording import Recorder, read_recording
+from tiltquad_px4.recording.scene import VehicleScene
+from tiltquad_px4.sim.run import SIM_CHANNELS
+from tiltquad_px4.sim.run_metrics import run_metrics
+from tiltquad_px4.sim.scenarios import load_scenario
+from tiltquad_px4.sim.simulator import SimConfig, Simulation
+lap("import tiltquad_px4")
+v, sc = load_vehicle("aliv3"), load_scenario("attitude-steps")
+sim = Simulation(v, sc, SimConfig(), seed=0)
+lap("vehicle, linear model, numba cache")
+sim.run(None)
+lap("loop, recording off")
+sim = Simulation(v, sc, SimConfig(), seed=0)
+out = Path(tempfile.mkdtemp())
+t0 = time.process_time()
+with Recorder(out / "run.mcap", extra_channels=SIM_CHANNELS, scene=VehicleScene(v)) as rec:
+    sim.run(rec.write)
+lap("loop, recording on")
+parts["recording"] = parts["loop, recording on"] - parts["loop, recording off"]
+data = read_recording(out / "run.mcap")
+lap("read the recording back")
+run_metrics(data, sc, {})
+lap("metrics")
+from tiltquad_px4.sim.plots import plot_run
+plot_run(data, out, sc.name)
+lap("PNG plots (matplotlib)")
+print(json.dumps(parts))
+"""
+
+
+def whole_process(repeat: int) -> dict:
+    """``sim run attitude-steps`` as a whole process: median wall time and CPU, x real time;
+    and the CPU time of its phases in a fresh process."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    sim_s = load_scenario("attitude-steps").duration
+    walls, cpus = [], []
+    with tempfile.TemporaryDirectory() as d:
+        for k in range(repeat):
+            cmd = [sys.executable, "-m", "tiltquad_px4", "sim", "run", "attitude-steps",
+                   "--out", str(Path(d) / f"r{k}")]
+            c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+            walls.append(time.perf_counter() - t0)
+            c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(c1.ru_utime - c0.ru_utime + c1.ru_stime - c0.ru_stime)
+    wall, cpu = statistics.median(walls), statistics.median(cpus)
+    parts = json.loads(subprocess.run([sys.executable, "-c", _PARTS], check=True, env=env,
+                                      capture_output=True, text=True).stdout.splitlines()[-1])
+    print(f"\nsim run attitude-steps as a whole process ({sim_s:g} s simulated), median of "
+          f"{repeat}: {wall:.2f} s wall ({sim_s / wall:.1f}x real time), {cpu:.2f} s CPU "
+          f"({sim_s / cpu:.1f}x real time on CPU time) -> "
+          f"{'PASS' if sim_s / wall >= TARGET_PROCESS else 'FAIL'} (target >= "
+          f"{TARGET_PROCESS:g}x)")
+    for name, t in parts.items():
+        print(f"  {name:36s} {t:6.2f} s CPU")
+    return {"process_x_real_time": sim_s / wall, "process_wall_s": wall,
+            "process_cpu_s": cpu, "process_cpu_x_real_time": sim_s / cpu,
+            "process_parts_cpu_s": parts}
 
 
 class IvpPlant(Plant):
@@ -117,6 +200,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true",
                     help="first three scenarios only and a 1 s solve_ivp window")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="whole-process runs of sim run attitude-steps (default 3)")
     add_results_option(ap, "bench_closed_loop")
     args = ap.parse_args()
     v = load_vehicle("aliv3")
@@ -129,9 +214,11 @@ def main() -> int:
            "slowest_with_mcap_x_real_time": min(r["with_mcap_x_real_time"]
                                                 for r in per.values()),
            **fig, "scenarios": per}
+    fig.update(whole_process(args.repeat))
     ok = write_results(args.results, "bench_closed_loop", fig,
-                       [Target("slowest_loop_x_real_time", ">=", TARGET)],
-                       {"quick": args.quick})
+                       [Target("slowest_loop_x_real_time", ">=", TARGET),
+                        Target("process_x_real_time", ">=", TARGET_PROCESS)],
+                       {"quick": args.quick, "repeat": args.repeat})
     print(f"\nslowest scenario loop: {worst:.1f}x real time (target >= {TARGET:g}x): "
           f"{'OK' if ok else 'BELOW TARGET'}")
     return 0 if ok else 1
