@@ -243,12 +243,7 @@ class Recorder:
         ns = round(t_s * 1e9)
         if ns < 0:
             raise ValueError(f"negative time {t_s} s on {topic}")
-        log = self._loggers.get(topic)
-        if log is None:
-            self._channel(topic)
-            log = self._loggers[topic]
-        log(orjson.dumps(msg), ns, None)
-        self.message_count += 1
+        self._log(topic, ns, msg)
         if self._scene is not None and topic in self._scene_topics:
             for s_topic, s_ns, s_msg in self._scene.observe(topic, ns, msg):
                 self._log(s_topic, s_ns, s_msg)
