@@ -1,5 +1,6 @@
-"""What keeps ``log report`` light: its own Welch PSD and Euler angles equal the library
-versions they stand in for, and a report imports neither scipy nor numba."""
+"""What keeps ``log report`` light: its own Welch PSD, Euler angles and inlined BokehJS equal
+the library versions they stand in for, and a report imports neither scipy, numba nor
+Bokeh's Python package."""
 
 from __future__ import annotations
 
@@ -66,12 +67,20 @@ import sys
 from tiltquad_px4.cli import main
 code = main(["log", "report", {log!r}, "--out", {out!r}])
 print("status", code)
-print("imported:" + ",".join(sorted(m for m in ("scipy", "numba", "matplotlib")
+print("imported:" + ",".join(sorted(m for m in ("scipy", "numba", "matplotlib", "bokeh")
                                      if m in sys.modules)))
 """
 
 
-def test_log_report_imports_no_scipy_or_numba(shared_dir, tmp_path):
+def test_inlined_bokehjs_is_what_bokeh_writes():
+    resources = pytest.importorskip("bokeh.resources")
+    from tiltquad_px4.pages.render import _bokeh_js
+
+    assert _bokeh_js() == resources.Resources(mode="inline",
+                                              components=["bokeh", "bokeh-api"]).render_js()
+
+
+def test_log_report_imports_no_scipy_numba_or_bokeh(shared_dir, tmp_path):
     logs = sorted((shared_dir / "data" / "logs").glob("*.ulg"), key=lambda p: p.stat().st_size)
     run = subprocess.run([sys.executable, "-c", _PROBE.format(log=str(logs[-1]),
                                                               out=str(tmp_path / "r"))],

@@ -30,10 +30,16 @@ def _environment() -> Any:
 
 @functools.lru_cache(maxsize=1)
 def _bokeh_js() -> str:
-    """BokehJS inlined: the core bundle and the plotting API the figure script uses."""
-    from bokeh.resources import Resources
+    """BokehJS inlined: the core bundle and the plotting API the figure script uses, read
+    from Bokeh's package as ``bokeh.resources.Resources(mode="inline")`` writes them (without
+    importing Bokeh: a third of a log report's start-up)."""
+    import importlib.util
+    from pathlib import Path
 
-    return Resources(mode="inline", components=["bokeh", "bokeh-api"]).render_js()
+    js = Path(importlib.util.find_spec("bokeh").origin).parent / "server" / "static" / "js"
+    return "".join(f"<script>\n/* BEGIN {n} */\n{(js / n).read_text('utf-8')}\n/* END {n} */"
+                   "\n</script>\n" for n in ("bokeh.min.js", "bokeh-api.min.js")) \
+        + '<script>\nBokeh.set_log_level("info");\n</script>\n'
 
 
 @functools.lru_cache(maxsize=1)
