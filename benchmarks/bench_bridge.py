@@ -367,7 +367,8 @@ def real_px4(build: str, instance: int, workdir: Path, repeat: int) -> dict:
     print(f"real PX4 SITL, sitl run with recording: {best['steps_per_second']:7.0f} lockstep "
           f"steps/s ({wall_us:5.0f} us per step, of it the bridge thread "
           f"{best['cpu_us_per_step']:5.0f} us CPU and {best['wait_for_px4_us_per_step']:5.0f} "
-          f"us waiting for PX4's reply; the rest the bridge was not running) -> "
+          f"us waiting for PX4's reply; the rest: the free run before lockstep and time "
+          f"runnable but not scheduled) -> "
           f"{'PASS' if best['steps_per_second'] >= PX4_TARGET.limit else 'FAIL'} "
           f"(target >= {PX4_TARGET.limit:.0f})")
     return {"px4_steps_per_s": best["steps_per_second"],
