@@ -11,7 +11,7 @@ import pytest
 from tiltquad_px4.cli import GROUPS, choices
 
 HEAVY = ("numpy", "scipy", "numba", "matplotlib", "bokeh", "jinja2", "pyulog", "mcap",
-         "pymavlink", "orjson")
+         "pymavlink", "orjson", "tomllib")
 
 _PROBE = """
 import sys
@@ -69,11 +69,18 @@ def test_help_prints_usage_of_every_group():
     ("LAYOUTS", "tiltquad_px4.px4.generate", "LAYOUTS"),
     ("PX4_TARGETS", "tiltquad_px4.px4.generate", "PX4_TARGETS"),
     ("DEFAULT_LIVE_PORT", "tiltquad_px4.recording.live", "DEFAULT_LIVE_PORT"),
+    ("BUILTIN_SCENARIOS", "tiltquad_px4.sim.scenarios", "BUILTIN"),
 ])
 def test_choice_table_equals_the_library(name, home, attribute):
     import importlib
 
     assert getattr(choices, name) == getattr(importlib.import_module(home), attribute)
+
+
+def test_maneuver_names_are_the_maneuvers():
+    from sitl_bridge.maneuvers import MANEUVERS
+
+    assert choices.MANEUVER_NAMES == tuple(MANEUVERS)
 
 
 def test_weight_names_are_the_weight_sets():

@@ -1,14 +1,23 @@
 """The fixed choices and defaults of the command line's options, as literal tables.
 
 The parsers are built before any command runs (``--help`` builds all of them), so they must
-not import the library modules that define these names (numpy, scipy, numba). Each table
-here equals its library original: ``tests/test_cli_startup.py`` compares them.
+not import the library modules that define these names (numpy, scipy, numba, or even the
+TOML reader of the scenarios). Each table here equals its library original:
+``tests/test_cli_startup.py`` compares them.
 """
 
 from __future__ import annotations
 
-__all__ = ["CONTROLLERS", "DEFAULT_LIVE_PORT", "ESTIMATORS", "LAYOUTS", "PX4_TARGETS",
-           "TILT_COMPENSATION", "WEIGHT_NAMES"]
+__all__ = ["BUILTIN_SCENARIOS", "CONTROLLERS", "DEFAULT_LIVE_PORT", "ESTIMATORS", "LAYOUTS",
+           "MANEUVER_NAMES", "PX4_TARGETS", "TILT_COMPENSATION", "WEIGHT_NAMES"]
+
+#: ``sim run SCENARIO``: ``tiltquad_px4.sim.scenarios.BUILTIN``, in the thesis' figure order
+BUILTIN_SCENARIOS = (
+    "attitude-steps", "altitude-step", "altitude-under-attitude-steps", "position-steps",
+    "position-hold", "estimation", "full-system", "unfavourable-start", "flight-test",
+)
+#: ``sitl run --maneuver``: the names of ``sitl_bridge.maneuvers.MANEUVERS``
+MANEUVER_NAMES = ("hover", "yaw", "attitude-steps", "flight-test")
 
 #: ``--weights``: sorted names of ``tiltquad_px4.gnc.control.WEIGHT_SETS``
 WEIGHT_NAMES = ("thesis-bryson", "thesis-estimators", "thesis-separate", "tuned")

@@ -16,6 +16,7 @@ from tiltquad_px4.cli import (
     seed,
 )
 from tiltquad_px4.cli.choices import (
+    BUILTIN_SCENARIOS,
     CONTROLLERS,
     DEFAULT_LIVE_PORT,
     ESTIMATORS,
@@ -24,7 +25,6 @@ from tiltquad_px4.cli.choices import (
 )
 from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
-from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
 
 if TYPE_CHECKING:
     from tiltquad_px4.sim.simulator import SimConfig
@@ -43,9 +43,9 @@ def register(sub: Any) -> None:
 
     p = ssub.add_parser(
         "run", help="run one scenario: DIR/run.mcap, DIR/metrics.json and PNG plots",
-        description="Run a built-in scenario (" + ", ".join(BUILTIN) + ") or a scenario TOML "
-                    "file on the nonlinear model with sensor noise; write DIR/run.mcap, "
-                    "DIR/metrics.json and PNG plots.")
+        description="Run a built-in scenario (" + ", ".join(BUILTIN_SCENARIOS) + ") or a "
+                    "scenario TOML file on the nonlinear model with sensor noise; write "
+                    "DIR/run.mcap, DIR/metrics.json and PNG plots.")
     p.add_argument("scenario", type=path_word("a scenario name or TOML file"), metavar="SCENARIO",
                    help=f"built-in scenario name or TOML file (duration at most "
                         f"{MAX_DURATION_S:g} s)")
@@ -110,6 +110,8 @@ def live_port(args: argparse.Namespace) -> int | None:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
+    from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
+
     for name in BUILTIN:
         sc = load_scenario(name)
         print(f"{name:32s} {sc.duration:5.0f} s  fig. {sc.figure:9s} {sc.description}")
@@ -157,6 +159,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _scenario(name: str):
     """The scenario ``name``, refused when it is not text or longer than MAX_DURATION_S."""
+    from tiltquad_px4.sim.scenarios import load_scenario
+
     try:
         scenario = load_scenario(name)
     except UnicodeDecodeError:

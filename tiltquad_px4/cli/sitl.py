@@ -24,6 +24,7 @@ from tiltquad_px4.cli import (
     path_word,
     seed,
 )
+from tiltquad_px4.cli.choices import MANEUVER_NAMES
 from tiltquad_px4.cli.sim import add_live_options, live_port
 
 __all__ = ["cmd_bridge", "cmd_run", "register", "RUN_EPILOG"]
@@ -129,8 +130,6 @@ exit status: 0 flown and landed, 1 the flight failed or PX4/the bridge stopped o
 
 
 def _add_run(ssub: Any) -> None:
-    from sitl_bridge.maneuvers import MANEUVERS
-
     p = ssub.add_parser("run", help="run a PX4 SITL build against the bridge and fly a "
                         "manoeuvre",
                         description="Start PX4 SITL (PATH = build folder or its bin/px4) in a "
@@ -150,7 +149,7 @@ def _add_run(ssub: Any) -> None:
                    type=path_word("a mixer file"),
                    help="legacy PX4: the mixer file the airframe's MIXER names "
                         "(NAME.main.mix; default: next to the airframe); repeatable")
-    p.add_argument("--maneuver", default="flight-test", choices=list(MANEUVERS),
+    p.add_argument("--maneuver", default="flight-test", choices=list(MANEUVER_NAMES),
                    help="manoeuvre to fly (default flight-test)")
     p.add_argument("--out", default="sitl-out", metavar="DIR", type=output_folder,
                    help="output folder (default sitl-out)")
