@@ -54,6 +54,15 @@ def test_every_help_imports_no_numerical_library():
     assert last == "imported:", f"--help {last}"
 
 
+def test_group_help_is_what_each_group_registers():
+    from tiltquad_px4.cli import GROUP_HELP, build_parser
+
+    listed = {a.dest: a.help for a in build_parser()._subparsers._group_actions[0]
+              ._choices_actions}                                     # noqa: SLF001
+    assert listed == GROUP_HELP
+    assert list(listed) == GROUPS
+
+
 def test_help_prints_usage_of_every_group():
     run = subprocess.run([sys.executable, "-m", "tiltquad_px4", "--help"],
                          capture_output=True, text=True, timeout=60)

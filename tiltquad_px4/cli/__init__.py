@@ -18,8 +18,8 @@ from typing import Any
 from tiltquad_px4 import __version__
 from tiltquad_px4.errors import UserError
 
-__all__ = ["add_json_option", "add_vehicle_option", "build_parser", "command_group", "GROUPS",
-           "input_path", "main", "NEGATIVE_NUMBER", "number", "output_file", "output_folder",
+__all__ = ["add_json_option", "add_vehicle_option", "build_parser", "command_group",
+           "GROUP_HELP", "GROUPS", "input_path", "main", "NEGATIVE_NUMBER", "number", "output_file", "output_folder",
            "Parser", "path_word", "seed", "VEHICLE_HELP"]
 
 #: help of the ``--vehicle`` option
@@ -35,6 +35,19 @@ GROUPS = [
     "demo",
     "log",
 ]
+
+#: each group's line in ``tiltquad-px4 --help``, as its module registers it (a test compares
+#: them): a command line naming no group is parsed without registering the groups' options
+GROUP_HELP = {
+    "model": "vehicle model: description, hover trim, linear model",
+    "mixer": "PX4 legacy mixer files: check, eval, show, compare, and generate mixers and "
+             "airframes from a vehicle",
+    "control": "controller design: LQR gains, poles, margins",
+    "sim": "closed-loop simulation: scenarios, MCAP, metrics, plots",
+    "sitl": "MAVLink HIL/SITL bridge to PX4 and scripted SITL runs",
+    "demo": "generate the PX4 files, run the thesis scenarios, compare with the thesis",
+    "log": "flight-log tools (PX4 ULog, MAVLink tlog, MCAP)",
+}
 
 
 #: a negative number as Python prints one (-40, -0.5, -6.4e-05, -inf, -nan): a value, not an
@@ -160,11 +173,13 @@ def command_group(sub: Any, name: str, help: str) -> Any:
     return commands
 
 
-def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    """The argument parser with every command group registered, or only group ``only``.
+def build_parser(only: str | None = None, *, groups_only: bool = False
+                 ) -> argparse.ArgumentParser:
+    """The argument parser with every command group registered, or only group ``only``;
+    with ``groups_only`` the groups are named (``GROUP_HELP``) but none is registered.
 
-    Each group's module imports the parts of the library it needs, some of them heavy
-    (numba, scipy); registering only the group being run keeps start-up to what it uses.
+    Registering only the group being run keeps start-up to what it uses; a command line that
+    names no group (``--help``, ``--version``, a misspelt group) needs none of them.
     """
     parser = Parser(
         prog="tiltquad-px4",
@@ -174,7 +189,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="group", metavar="COMMAND")
     sub.required = True
     for name in GROUPS:
-        if only is None or name == only:
+        if groups_only:
+            sub.add_parser(name, help=GROUP_HELP[name])
+        elif only is None or name == only:
             importlib.import_module(f"tiltquad_px4.cli.{name}").register(sub)
     return parser
 
@@ -183,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 user error, 130 interrupted)."""
     words = sys.argv[1:] if argv is None else argv
     first = next((w for w in words if not w.startswith("-")), None)
-    parser = build_parser(first if first in GROUPS else None)
+    parser = build_parser(first if first in GROUPS else None, groups_only=first not in GROUPS)
     args = parser.parse_args(words)
     try:
         return int(args.func(args) or 0)
