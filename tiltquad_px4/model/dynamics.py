@@ -6,6 +6,8 @@ NED world frame, FRD body frame. The state integrated by the plant is
 
 (position and velocity NED; quaternion body->NED; body rates; motor speeds; servo angles;
 the PWM each servo holds inside its dead band). Euler angles are offered at the interface.
+The rotors' wrench is joined by the body's quadratic drag on the velocity relative to the air
+(the vehicle's ``[drag]`` table; the wind, NED, is held over the step like the PWM).
 The step is a fixed-step RK4 with the PWM held over the step (zero-order hold), then the
 quaternion is renormalised and ground contact is applied: the ground is z = 0 and the vehicle
 rests on it (level, at rest) whenever it would pass through it.
@@ -35,6 +37,7 @@ from tiltquad_px4.model.rotations import (
     cross3,
     euler_from_quaternion,
     ned_to_body,
+    ned_to_body3,
     quaternion_from_euler,
     quaternion_of,
     quaternion_rate,
@@ -45,7 +48,8 @@ from tiltquad_px4.model.rotations import (
 )
 from tiltquad_px4.model.vehicle import Vehicle
 
-__all__ = ["BatchPlant", "forces_moments", "initial_state", "NSTATE_RIGID", "Plant", "PlantArrays",
+__all__ = ["B_LEN", "B_WIND", "BatchPlant", "drag_force", "forces_moments", "initial_state",
+           "NSTATE_RIGID", "Plant", "PlantArrays",
            "R_AX0", "R_LEN", "R_POS", "R_SPIN", "R_TAX0", "R_TAX1", "rhs", "thrust_direction",
            "thrust_directions", "WS_ROWS"]
 
@@ -64,8 +68,9 @@ R_TAX0 = 13  # 3: first (outer) tilt axis
 R_TAX1 = 16  # 3: second (inner) tilt axis
 R_LEN = 19
 
-# body row layout: mass, gravity, inertia (9), inverse inertia (9)
-B_M, B_G, B_I, B_IINV, B_LEN = 0, 1, 2, 11, 20
+# body row layout: mass, gravity, inertia (9), inverse inertia (9), drag 1/2 rho cd A (3),
+# wind NED (3)
+B_M, B_G, B_I, B_IINV, B_DRAG, B_WIND, B_LEN = 0, 1, 2, 11, 20, 23, 26
 
 NSTATE_RIGID = 13
 
@@ -82,6 +87,7 @@ class PlantArrays:
         body[B_G] = v.gravity
         body[B_I : B_I + 9] = v.inertia.ravel()
         body[B_IINV : B_IINV + 9] = np.linalg.inv(v.inertia).ravel()
+        body[B_DRAG : B_DRAG + 3] = v.drag.coefficients
         self.body = body
         rot = np.zeros((v.n_motors, R_LEN))
         for i, r in enumerate(v.rotors):
@@ -154,14 +160,30 @@ def _wrench(rotors: np.ndarray, x: np.ndarray, w0: int,
     return fx, fy, fz, mx, my, mz
 
 
+@njit(cache=True, inline='always')
+def _drag(body: np.ndarray, qw: float, qx: float, qy: float, qz: float, vx: float,
+          vy: float, vz: float) -> tuple[float, float, float]:
+    """Body drag force (FRD) -1/2 rho cd A_i |u_i| u_i, u the body-axes velocity relative to
+    the air: S^T (v - v_wind) (eq. 2.5.9)."""
+    ux, uy, uz = ned_to_body3(qw, qx, qy, qz, vx - body[B_WIND], vy - body[B_WIND + 1],
+                              vz - body[B_WIND + 2])
+    return (-body[B_DRAG] * abs(ux) * ux, -body[B_DRAG + 1] * abs(uy) * uy,
+            -body[B_DRAG + 2] * abs(uz) * uz)
+
+
 @njit(cache=True)
 def rhs(x: np.ndarray, w_cmd: np.ndarray, a_tgt: np.ndarray, body: np.ndarray,
          rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, dx: np.ndarray) -> None:
-    """State derivative: eqs. 2.5.10, 2.5.15, 2.5.17 (quaternion kinematics), 2.3.4, 2.3.5."""
+    """State derivative: eqs. 2.5.10, 2.5.15 (rotor force plus body drag), 2.5.17
+    (quaternion kinematics), 2.3.4, 2.3.5."""
     nm = rotors.shape[0]
     ns = servos.shape[0]
     fx, fy, fz, mx, my, mz = _wrench(rotors, x, 13, 13 + nm)
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    dfx, dfy, dfz = _drag(body, qw, qx, qy, qz, x[3], x[4], x[5])
+    fx += dfx
+    fy += dfy
+    fz += dfz
     inv_m = 1.0 / body[B_M]
     dx[0] = x[3]
     dx[1] = x[4]
@@ -303,6 +325,17 @@ def forces_moments(
     return np.array(w[0:3]), np.array(w[3:6])
 
 
+def drag_force(v: Vehicle | PlantArrays, quaternion: np.ndarray, velocity_ned: np.ndarray,
+               wind_ned: np.ndarray = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Body drag force [N, FRD] at a NED velocity in a NED wind (the plant's drag term)."""
+    arr = v if isinstance(v, PlantArrays) else PlantArrays(v)
+    body = arr.body.copy()
+    body[B_WIND : B_WIND + 3] = wind_ned
+    qw, qx, qy, qz = (float(c) for c in quaternion)
+    vx, vy, vz = (float(c) for c in velocity_ned)
+    return np.array(_drag(body, qw, qx, qy, qz, vx, vy, vz))
+
+
 def thrust_directions(v: Vehicle | PlantArrays, servo_angles: np.ndarray) -> np.ndarray:
     """Unit-thrust direction of every rotor (n_motors x 3), body axes."""
     arr = v if isinstance(v, PlantArrays) else PlantArrays(v)
@@ -385,6 +418,10 @@ class Plant:
         )
         self.time = 0.0
         self._acc[:] = 0.0
+
+    def set_wind(self, wind_ned: np.ndarray) -> None:
+        """The NED air velocity [m/s] from now on (held over the steps until changed)."""
+        self.arrays.body[B_WIND : B_WIND + 3] = wind_ned
 
     def step(self, pwm: np.ndarray, n: int = 1) -> None:
         """Advance ``n`` steps of ``dt`` with the actuator commands ``pwm`` (us) held."""

@@ -19,9 +19,10 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 
-__all__ = ["Accelerometer", "Barometer", "builtin_vehicles", "Gps", "Gyroscope", "load_vehicle",
-           "Magnetometer", "Motor", "parse_vehicle", "Propeller", "Rotor", "Sensors", "Servo",
-           "SPINS", "Tilt", "TILT_MODELS", "Vec3", "Vehicle", "vehicle_to_dict", "vehicle_to_toml"]
+__all__ = ["Accelerometer", "Barometer", "builtin_vehicles", "Drag", "Gps", "Gyroscope",
+           "load_vehicle", "Magnetometer", "Motor", "parse_vehicle", "Propeller", "Rotor",
+           "Sensors", "Servo", "SPINS", "Tilt", "TILT_MODELS", "Vec3", "Vehicle",
+           "vehicle_to_dict", "vehicle_to_toml"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -181,6 +182,26 @@ class Sensors:
 
 
 @dataclass(frozen=True)
+class Drag:
+    """Quadratic body drag on the air-relative velocity, per body axis (no moment).
+
+    F_i = -1/2 rho c_d A_i |v_i| v_i for the body axes i = x, y, z (FRD), v the velocity of
+    the body relative to the air; ``area`` (A_x, A_y, A_z) [m^2] is the area seen along each
+    axis, ``cd`` the drag coefficient, ``air_density`` rho [kg/m^3].  Zero areas: no drag.
+    """
+
+    cd: float = 0.0
+    area: Vec3 = (0.0, 0.0, 0.0)
+    air_density: float = 1.225
+
+    @property
+    def coefficients(self) -> tuple[float, float, float]:
+        """1/2 rho c_d A_i per body axis [kg/m]."""
+        k = 0.5 * self.air_density * self.cd
+        return (k * self.area[0], k * self.area[1], k * self.area[2])
+
+
+@dataclass(frozen=True)
 class Vehicle:
     """A complete, validated vehicle description."""
 
@@ -192,6 +213,7 @@ class Vehicle:
     rotors: tuple[Rotor, ...]
     servos: tuple[Servo, ...]
     sensors: Sensors
+    drag: Drag = Drag()  #: body drag (the [drag] table; none when absent)
 
     @property
     def inertia(self) -> np.ndarray:
@@ -476,12 +498,14 @@ def parse_vehicle(data: dict[str, Any], source: str) -> Vehicle:
         servos = _named_tables(r, "servos", _read_servo)
     rotors = _read_rotors(r, propellers, motors, servos)
     sensors = _read_sensors(r)
+    drag = _read_drag(r) if "drag" in data else Drag()
     b = sensors.barometer
     if b.range_min >= b.range_max:
         r.fail("sensors.barometer.range_max", "barometer range is empty")
     r.done()
     return Vehicle(name=name, description=description, mass=mass, inertia_matrix=inertia,
-                   gravity=gravity, rotors=rotors, servos=tuple(servos.values()), sensors=sensors)
+                   gravity=gravity, rotors=rotors, servos=tuple(servos.values()), sensors=sensors,
+                   drag=drag)
 
 
 def _named_tables(r: _Reader, key: str, read: Any) -> dict[str, Any]:
@@ -539,6 +563,15 @@ def _read_sensors(r: _Reader) -> Sensors:
                 if x < 0 or (strictly and x <= 0):
                     r.fail(f"sensors.{sec}.{f.name}", f"must be {'>' if strictly else '>='} 0")
     return sensors
+
+
+def _read_drag(r: _Reader) -> Drag:
+    """The optional [drag] table: c_d >= 0, areas >= 0 [m^2], air density > 0 [kg/m^3]."""
+    t = r.table_at("drag")
+    d = Drag(cd=t.number("cd", nonneg=True), area=t.vector("area", nonneg=True),
+             air_density=t.number("air_density", positive=True))
+    t.done()
+    return d
 
 
 def builtin_vehicles() -> list[str]:
@@ -626,6 +659,8 @@ def vehicle_to_dict(v: Vehicle) -> dict[str, Any]:
         for r in v.rotors
     ]
     doc["sensors"] = {k: plain(s, skip=()) for k, s in vars(v.sensors).items()}
+    if v.drag != Drag():
+        doc["drag"] = plain(v.drag, skip=())
     return doc
 
 

@@ -47,6 +47,7 @@ from tiltquad_px4.model.rotations import (
     rotation_matrix,
 )
 from tiltquad_px4.model.sensors import Gps, SensorSuite
+from tiltquad_px4.model.wind import Wind, wind_series
 from tiltquad_px4.sim.scenarios import Scenario
 
 __all__ = ["CONTROLLERS", "ESTIMATORS", "ReferenceGenerator", "SimConfig", "SimResult",
@@ -174,12 +175,21 @@ class Simulation:
     mixer : callable, optional
         For the cascade controller: maps normalised (roll, pitch, yaw, thrust) to the
         actuator PWM (n_actuators,) us, e.g. a generated PX4 mixer file's evaluator.
+    wind : Wind, optional
+        The run's wind (default: the scenario's ``[wind]``, else calm).
+    model_vehicle : Vehicle, optional
+        The vehicle the autopilot believes in (its LQR design, trim and thrust model) when
+        the plant differs from it (robustness studies); default the plant's ``vehicle``.
     """
 
     def __init__(self, vehicle, scenario: Scenario, config: SimConfig = SimConfig(),
                  seed: int = 0, mixer: Callable[[np.ndarray], np.ndarray] | None = None,
-                 linear_model=None) -> None:
+                 linear_model=None, wind: Wind | None = None, model_vehicle=None) -> None:
         config.check()
+        self.wind = wind if wind is not None else scenario.wind
+        self.model_vehicle = model_vehicle if model_vehicle is not None else vehicle
+        if linear_model is None and model_vehicle is not None:
+            linear_model = linearize(model_vehicle)
         self.vehicle = vehicle
         self.scenario = scenario
         self.config = config
@@ -317,6 +327,10 @@ class _ClosedLoop:
         self.a_ned = np.zeros(3)
         self.w_prev = np.zeros(3)
         self.v_prev = np.array(sim.plant.state[3:5])
+        self.wind = None                 # NED air velocity of every attitude period
+        if sim.wind is not None and not sim.wind.calm:
+            self.wind = wind_series(sim.wind, self.n_total // self.n.tick + 1, self.tick_dt,
+                                    np.random.default_rng((sim.seed, 11)))
 
     def _make_estimators(self) -> None:
         """Both estimator families, fed the same samples; one feeds the controllers."""
@@ -340,7 +354,7 @@ class _ClosedLoop:
         # the GPS draws from its own stream, so the other sensors' noise does not depend on it
         self.gps = Gps(gps_cfg, np.random.default_rng((sim.seed, 7)))
         self.n_gps = _period_steps(cfg.plant_rate, self.gps.rate, "GPS rate")
-        v = sim.vehicle
+        v = sim.model_vehicle
         self.thrust_model = ThrustModel(v, cfg.thrust_model_error,
                                         motor_speeds=np.asarray(sim.lin.trim.omega, float),
                                         servo_pwm=sim.trim_pwm[v.n_motors:])
@@ -405,6 +419,8 @@ class _ClosedLoop:
     def _plant_period(self) -> None:
         """The plant over one attitude period, the truth of every step kept."""
         plant, truth, pwm, n_rec, step = self.plant, self.truth, self.pwm, self.n.rec, self.step
+        if self.wind is not None:
+            plant.set_wind(self.wind[self.tick])
         for k in range(self.n.tick):
             plant.step(pwm, 1)
             truth[k, :13] = plant.state[:13]

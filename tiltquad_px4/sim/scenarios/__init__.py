@@ -20,6 +20,13 @@ A scenario file::
     drift = true                    # drift_m: max x/y distance from the reference
     altitude_drop = true            # altitude_drop_m: max height below the reference
     estimation = true               # estimation.<angle|altitude|vertical_velocity>
+    [wind]                          # optional: steady wind, Dryden turbulence, 1-cosine gust
+    speed = 3.0                     # m/s, the mean wind (W20)
+    from_deg = 90.0                 # it blows from the east
+    turbulence = true               # Dryden (MIL-F-8785C low altitude)
+    gust_speed = 2.0                # m/s, peak of a 1-cosine gust
+    gust_start = 5.0                # s
+    gust_duration = 2.0             # s
 """
 
 from __future__ import annotations
@@ -31,9 +38,10 @@ from importlib import resources
 from pathlib import Path
 
 from tiltquad_px4.errors import UserError
+from tiltquad_px4.model.wind import Wind
 
-__all__ = ["ANGLE_SIGNALS", "BUILTIN", "load_scenario", "parse_scenario", "ReferenceStep",
-           "Scenario", "SIGNALS"]
+__all__ = ["ANGLE_SIGNALS", "BUILTIN", "load_scenario", "parse_scenario", "parse_wind",
+           "ReferenceStep", "Scenario", "SIGNALS"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -75,6 +83,7 @@ class Scenario:
     estimation: bool = False
     figure: str = ""
     source: str = ""
+    wind: Wind | None = None                             # the [wind] table, None: calm
 
     def initial_reference(self) -> dict[str, float]:
         """Reference values at t = 0: hold the initial position, level, initial yaw."""
@@ -102,7 +111,7 @@ def _vec3(src: str, key: str, value: object) -> tuple[float, float, float]:
 def parse_scenario(data: dict, src: str) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML ``data``; ``src`` names the file in errors."""
     known = {"name", "description", "duration", "figure", "initial", "step", "rate_limit",
-             "metrics", "source"}
+             "metrics", "source", "wind"}
     for key in data:
         if key not in known:
             raise _fail(src, key, f"unknown key (expected one of {', '.join(sorted(known))})")
@@ -119,12 +128,50 @@ def parse_scenario(data: dict, src: str) -> Scenario:
     steps = _steps(data, src, duration)
     limits = _rate_limits(data, src)
     met = _metric_flags(data, src)
+    wind = parse_wind(data["wind"], src, duration) if "wind" in data else None
     return Scenario(
         name=name, description=str(data.get("description", "")), duration=duration,
         initial_position=pos, initial_euler=eul, steps=tuple(steps), rate_limits=limits,
         drift=bool(met.get("drift", False)), altitude_drop=bool(met.get("altitude_drop", False)),
         estimation=bool(met.get("estimation", False)), figure=str(data.get("figure", "")),
-        source=str(data.get("source", "")))
+        source=str(data.get("source", "")), wind=wind)
+
+
+#: keys of a [wind] table: (kind, lower bound, strict)
+_WIND_KEYS = {"speed": ("number", 0.0, False), "from_deg": ("number", None, False),
+              "turbulence": ("bool", None, False), "sigma": ("number", 0.0, False),
+              "altitude": ("number", 0.0, True), "gust_speed": ("number", 0.0, False),
+              "gust_from_deg": ("number", None, False), "gust_start": ("number", 0.0, False),
+              "gust_duration": ("number", 0.0, True)}
+
+
+def parse_wind(table: object, src: str, duration: float | None = None,
+               key: str = "wind") -> Wind:
+    """A [wind] table into :class:`~tiltquad_px4.model.wind.Wind` (speeds m/s, angles deg,
+    times s); the gust's direction defaults to the wind's, its start must lie in the run."""
+    if not isinstance(table, dict):
+        raise _fail(src, key, "expected a table")
+    values: dict = {}
+    for k, v in table.items():
+        if k not in _WIND_KEYS:
+            raise _fail(src, f"{key}.{k}", f"unknown key (expected one of "
+                        f"{', '.join(_WIND_KEYS)})")
+        kind, low, strict = _WIND_KEYS[k]
+        if kind == "bool":
+            if not isinstance(v, bool):
+                raise _fail(src, f"{key}.{k}", "expected true or false")
+            values[k] = v
+            continue
+        x = _number(src, f"{key}.{k}", v)
+        if low is not None and (x < low or (strict and x <= low)):
+            raise _fail(src, f"{key}.{k}", f"must be {'>' if strict else '>='} {low:g}")
+        values[k] = x
+    values.setdefault("gust_from_deg", values.get("from_deg", 0.0))
+    start = values.get("gust_start", 0.0)
+    if duration is not None and start >= duration:
+        raise _fail(src, f"{key}.gust_start", f"{start:g} s is outside the run "
+                    f"(0 .. {duration:g} s)")
+    return Wind(**values)
 
 
 def _initial(data: dict, src: str) -> tuple[tuple[float, float, float], tuple[float, ...]]:
