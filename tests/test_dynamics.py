@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,7 +17,7 @@ from tiltquad_px4.model.rotations import (
     rotation_from_euler,
     rotation_matrix,
 )
-from tiltquad_px4.model.vehicle import load_vehicle
+from tiltquad_px4.model.vehicle import Drag, load_vehicle
 
 from .conftest import DATA
 
@@ -71,7 +72,7 @@ def test_gimbal_model_agrees_with_eq_2_5_14_to_second_order(aliv3, tmp_path):
 
 
 def test_free_fall_accelerates_at_g(aliv3):
-    plant = Plant(aliv3)
+    plant = Plant(dataclasses.replace(aliv3, drag=Drag()))     # in vacuum: no body drag
     plant.reset(position=(0, 0, -100))
     off = np.array([1000.0] * 4 + [1500.0] * 4)
     plant.step(off, n=1000)
