@@ -4,6 +4,7 @@ with a thrust model that is 8-10 % wrong."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 from tiltquad_px4.gnc.model_aided import ModelAidedAltitudeKf, ModelAidedNoise, ThrustModel
 from tiltquad_px4.model.dynamics import Plant
 from tiltquad_px4.model.linear import hover_trim
-from tiltquad_px4.model.vehicle import load_vehicle
+from tiltquad_px4.model.vehicle import Drag, load_vehicle
 from tiltquad_px4.sim.scenarios import load_scenario
 from tiltquad_px4.sim.simulator import SimConfig, Simulation
 
@@ -30,7 +31,8 @@ def aliv3():
 def test_thrust_model_predicts_the_plants_specific_force(aliv3):
     # independent truth: the plant's RK4 integration of eqs. 2.3.4, 2.3.5, 2.4.1, 2.5.15
     trim = hover_trim(aliv3)
-    plant = Plant(aliv3, dt=0.001)
+    # the model predicts the rotors' force: the plant without the body's drag
+    plant = Plant(dataclasses.replace(aliv3, drag=Drag()), dt=0.001)
     plant.reset(position=(0, 0, -5), trim=trim)
     model = ThrustModel(aliv3, motor_speeds=trim.omega, servo_pwm=trim.pwm[4:])
     f0 = model.propagate(trim.pwm, DT)
