@@ -22,6 +22,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -411,6 +412,21 @@ def _block_arrays(scenario: Scenario, cfg: SimConfig, sched: _Schedule, lin: Lin
     return state, params, tm, rngs, gps
 
 
+#: threads drawing the samples' normal deviates (numpy's generators release the GIL)
+_THREADS = 2
+
+
+def _draw(pool: ThreadPoolExecutor, rngs: list[np.random.Generator], out: np.ndarray) -> None:
+    """Fill row i of ``out`` from generator i, the rows shared out over the pool."""
+    def fill(rows: range) -> None:
+        for i in rows:
+            rngs[i].standard_normal(out=out[i])
+
+    n = len(rngs)
+    parts = [range(j * n // _THREADS, (j + 1) * n // _THREADS) for j in range(_THREADS)]
+    list(pool.map(fill, parts))
+
+
 def _run_block(scenario: Scenario, cfg: SimConfig, sched: _Schedule, lin: LinearModel,
                nominal: Vehicle, vehicles: list[Vehicle], seeds: list[int],
                scales: list[float], winds: list[Wind | None], ctrls: list[BatchController],
@@ -439,15 +455,14 @@ def _run_block(scenario: Scenario, cfg: SimConfig, sched: _Schedule, lin: Linear
            pwm_min, pwm_max, dbc)
     tables = (sched.steps, sched.refs, sched.ref_changed, sched.alt_tick, sched.gps_call,
               sched.gps_fix, sched.gps_fixno, sched.kfm_ok)
-    for k0 in range(0, sched.n_periods, chunk):
-        k1 = min(sched.n_periods, k0 + chunk)
-        counts = sched.draws[k0:k1]
-        offs = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        noise = np.empty((nb, int(offs[-1])))
-        for i, rng in enumerate(rngs):
-            noise[i] = rng.standard_normal(int(offs[-1]))
-        bk.advance_batch(state, params, tm, tables, run, noise, offs, gps, k0, k1, traces)
-        progress(k1 / sched.n_periods)
+    with ThreadPoolExecutor(max_workers=_THREADS) as pool:
+        for k0 in range(0, sched.n_periods, chunk):
+            k1 = min(sched.n_periods, k0 + chunk)
+            offs = np.concatenate([[0], np.cumsum(sched.draws[k0:k1])]).astype(np.int64)
+            noise = np.empty((nb, int(offs[-1])))
+            _draw(pool, rngs, noise)
+            bk.advance_batch(state, params, tm, tables, run, noise, offs, gps, k0, k1, traces)
+            progress(k1 / sched.n_periods)
     wall = (time.perf_counter() - wall0) / nb
     return [_metrics(scenario, cfg, sched, traces, i, vehicles[i].name, seeds[i],
                      ctrls[i].source, wall) for i in range(nb)]

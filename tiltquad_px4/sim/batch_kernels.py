@@ -74,14 +74,14 @@ def _plant_period(b, xs, acc, pwm, dt, ntick, step0, n_rec, bodyb, rotorsb, moto
                   servosb, ws, truth, truth_tr) -> None:
     """The plant over one attitude period, the truth of every step in ``truth[b]``; truth
     samples at the record rate into ``truth_tr[b]``."""
-    x = xs[b]
-    tr = truth[b]
+    x, tr, u, a, w = xs[b], truth[b], pwm[b], acc[b], ws[b]
+    body, rotors, motors, servos = bodyb[b], rotorsb[b], motorsb[b], servosb[b]
     for k in range(ntick):
-        _step(x, pwm[b], dt, bodyb[b], rotorsb[b], motorsb[b], servosb[b], acc[b], ws[b])
+        _step(x, u, dt, body, rotors, motors, servos, a, w)
         for i in range(13):
             tr[k, i] = x[i]
         for i in range(6):
-            tr[k, 13 + i] = acc[b, i]
+            tr[k, 13 + i] = a[i]
         s = step0 + k + 1
         if s % n_rec == 0:
             j = s // n_rec - 1
