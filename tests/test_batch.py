@@ -131,3 +131,27 @@ def test_bad_batches_are_refused(aliv3, short_steps):
         simulate_batch(short_steps, [aliv3], [1], noise_scale=[1.0, 2.0])
     with pytest.raises(UserError, match="noise_scale"):
         simulate_batch(short_steps, [aliv3], [1], noise_scale=-1.0)
+
+
+def test_saturation_time_is_the_longest_stretch_at_a_limit(aliv3):
+    """A 10 m position step saturates the pitch servos; the batch's saturation_s equals the
+    longest stretch at a limit counted here on the single run's recorded PWM."""
+    from tiltquad_px4.sim.scenarios import parse_scenario
+
+    sc = parse_scenario({"name": "dash", "duration": 4.0,
+                         "step": [{"time": 0.5, "signal": "x", "value": 10.0}]}, "dash.toml")
+    got = simulate_batch(sc, [aliv3], [2], saturation=True)[0]["saturation_s"]
+    pwm = []
+    Simulation(aliv3, sc, SimConfig(), seed=2).run(
+        lambda ch, t, m: pwm.append(m["motor_us"] + m["servo_us"]) if ch == "/actuators/pwm"
+        else None)
+    pwm = np.array(pwm)
+    lo = [r.motor.pwm_min for r in aliv3.rotors] + [s.pwm_min for s in aliv3.servos]
+    hi = [r.motor.pwm_max for r in aliv3.rotors] + [s.pwm_max for s in aliv3.servos]
+    for j, name in enumerate(aliv3.actuator_names):
+        longest = run = 0
+        for u in pwm[:, j]:
+            run = run + 1 if (u == lo[j] or u == hi[j]) else 0
+            longest = max(longest, run)
+        assert got[name] == pytest.approx(longest * 0.025), name
+    assert got["max"] > 0.2

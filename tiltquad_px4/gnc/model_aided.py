@@ -30,7 +30,8 @@ from tiltquad_px4.model.actuators import (
 )
 from tiltquad_px4.model.dynamics import R_KT, PlantArrays, thrust_direction
 
-__all__ = ["ModelAidedAltitudeKf", "ModelAidedNoise", "N_STATE", "ThrustModel"]
+__all__ = ["filter_period", "ModelAidedAltitudeKf", "ModelAidedNoise", "N_STATE",
+           "propagate_thrust", "scalar_update", "ThrustModel"]
 
 N_STATE = 4
 
@@ -194,6 +195,12 @@ def _period(x: np.ndarray, P: np.ndarray, f_m: float, dt: float, y_acc: float,
         H[:] = 0.0
         H[0] = 1.0
         _scalar_update(x, P, H, y_baro - x[0], r_baro)
+
+
+#: the compiled kernels under public names, for the batched closed loop (sim.batch_kernels)
+propagate_thrust = _propagate
+scalar_update = _scalar_update
+filter_period = _period
 
 
 class ModelAidedAltitudeKf(VerticalEstimate):

@@ -49,7 +49,7 @@ from tiltquad_px4.model.rotations import (
 from tiltquad_px4.model.vehicle import Vehicle
 
 __all__ = ["B_LEN", "B_WIND", "BatchPlant", "drag_force", "forces_moments", "initial_state",
-           "NSTATE_RIGID", "Plant", "PlantArrays",
+           "NSTATE_RIGID", "Plant", "plant_step", "PlantArrays",
            "R_AX0", "R_LEN", "R_POS", "R_SPIN", "R_TAX0", "R_TAX1", "rhs", "thrust_direction",
            "thrust_directions", "WS_ROWS"]
 
@@ -271,6 +271,10 @@ def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: n
     acc[3] = (x[10] - w0x) * inv
     acc[4] = (x[11] - w0y) * inv
     acc[5] = (x[12] - w0z) * inv
+
+
+#: the compiled step under a public name, for the batched closed loop (sim.batch_kernels)
+plant_step = _step
 
 
 @njit(cache=True, inline='always')

@@ -301,7 +301,7 @@ def simulate_batch(scenario: Scenario, vehicles: Sequence[Vehicle], seeds: Seque
                    controller: BatchController | Sequence[BatchController] | None = None,
                    progress: Callable[[float], None] | None = None,
                    nominal: Vehicle | None = None, config: SimConfig | None = None,
-                   block: int = 512) -> list[dict]:
+                   block: int = 512, saturation: bool = False) -> list[dict]:
     """Fly ``scenario`` with every (vehicle, seed) sample; one metrics.json dict per sample.
 
     Parameters
@@ -325,6 +325,9 @@ def simulate_batch(scenario: Scenario, vehicles: Sequence[Vehicle], seeds: Seque
         Rates and estimator as in ``sim run`` (the batch flies the LQR only).
     block : int
         Samples advanced together (bounds the memory of the traces).
+    saturation : bool
+        Add ``saturation_s`` to every dict: the longest time [s] each actuator (by name)
+        was commanded at its PWM limit without a break, and ``max`` over them.
     """
     config = config if config is not None else SimConfig()
     n = len(vehicles)
@@ -352,7 +355,8 @@ def simulate_batch(scenario: Scenario, vehicles: Sequence[Vehicle], seeds: Seque
                 progress((b0 + frac * m) / n)
 
         out += _run_block(scenario, config, sched, lin, nominal, list(vehicles[sl]),
-                          [int(s) for s in seeds[sl]], scales[sl], winds[sl], ctrls[sl], part)
+                          [int(s) for s in seeds[sl]], scales[sl], winds[sl], ctrls[sl], part,
+                          saturation)
     return out
 
 
@@ -430,7 +434,8 @@ def _draw(pool: ThreadPoolExecutor, rngs: list[np.random.Generator], out: np.nda
 def _run_block(scenario: Scenario, cfg: SimConfig, sched: _Schedule, lin: LinearModel,
                nominal: Vehicle, vehicles: list[Vehicle], seeds: list[int],
                scales: list[float], winds: list[Wind | None], ctrls: list[BatchController],
-               progress: Callable[[float], None], chunk: int = 40) -> list[dict]:
+               progress: Callable[[float], None], saturation: bool = False,
+               chunk: int = 40) -> list[dict]:
     """One block of samples from take-off to the end, then their metrics."""
     wall0 = time.perf_counter()
     vs = [with_noise_scale(v, s) for v, s in zip(vehicles, scales)]
@@ -464,8 +469,28 @@ def _run_block(scenario: Scenario, cfg: SimConfig, sched: _Schedule, lin: Linear
             bk.advance_batch(state, params, tm, tables, run, noise, offs, gps, k0, k1, traces)
             progress(k1 / sched.n_periods)
     wall = (time.perf_counter() - wall0) / nb
-    return [_metrics(scenario, cfg, sched, traces, i, vehicles[i].name, seeds[i],
-                     ctrls[i].source, wall) for i in range(nb)]
+    out = [_metrics(scenario, cfg, sched, traces, i, vehicles[i].name, seeds[i],
+                    ctrls[i].source, wall) for i in range(nb)]
+    if saturation:
+        for i, m in enumerate(out):
+            m["saturation_s"] = _saturation(traces[2][i], pwm_min, pwm_max, tick_dt,
+                                            nominal.actuator_names)
+    return out
+
+
+def _saturation(pwm: np.ndarray, lo: np.ndarray, hi: np.ndarray, tick_dt: float,
+                names: list[str]) -> dict[str, float]:
+    """Longest unbroken stretch [s] of every actuator's command at a limit, and the max."""
+    at = (pwm <= lo + 0.5) | (pwm >= hi - 0.5)
+    out = {}
+    for j, name in enumerate(names):
+        run = best = 0
+        for flag in at[:, j]:
+            run = run + 1 if flag else 0
+            best = max(best, run)
+        out[name] = best * tick_dt
+    out["max"] = max(out.values())
+    return out
 
 
 def _metrics(scenario: Scenario, cfg: SimConfig, sched: _Schedule, traces: tuple, i: int,

@@ -20,9 +20,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from tiltquad_px4.gnc.model_aided import _period as _kfm_period
-from tiltquad_px4.gnc.model_aided import _propagate, _scalar_update
-from tiltquad_px4.model.dynamics import B_WIND, _step
+from tiltquad_px4.gnc.model_aided import filter_period as _kfm_period
+from tiltquad_px4.gnc.model_aided import propagate_thrust as _propagate
+from tiltquad_px4.gnc.model_aided import scalar_update as _scalar_update
+from tiltquad_px4.model.dynamics import B_WIND
+from tiltquad_px4.model.dynamics import plant_step as _step
 from tiltquad_px4.model.rotations import cross3, euler_of, hamilton, rotation_into
 
 __all__ = ["advance_batch", "E_LEN", "EST_ACCEL", "EST_IMPROVED", "EST_THESIS", "EST_TRUTH",
