@@ -31,7 +31,7 @@ from tiltquad_px4.model.actuators import (
 from tiltquad_px4.model.dynamics import R_KT, PlantArrays, thrust_direction
 
 __all__ = ["filter_period", "ModelAidedAltitudeKf", "ModelAidedNoise", "N_STATE",
-           "propagate_thrust", "scalar_update", "ThrustModel"]
+           "propagate_covariance", "propagate_thrust", "scalar_update", "ThrustModel"]
 
 N_STATE = 4
 
@@ -155,6 +155,19 @@ def _scalar_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, innov: float,
 
 
 @njit(cache=True)
+def propagate_covariance(F: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
+    """out = F P F^T (the Kalman prediction's covariance) by loops (see _scalar_update)."""
+    n = F.shape[0]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                for m in range(n):
+                    acc += F[i, k] * P[k, m] * F[j, m]
+            out[i, j] = acc
+
+
+@njit(cache=True)
 def _period(x: np.ndarray, P: np.ndarray, f_m: float, dt: float, y_acc: float,
             y_baro: float, has_baro: bool, g: float, q: np.ndarray, r_acc: float,
             r_baro: float) -> None:
@@ -169,14 +182,8 @@ def _period(x: np.ndarray, P: np.ndarray, f_m: float, dt: float, y_acc: float,
     F[1, 3] = dt
     x[0] += x[1] * dt + 0.5 * a_up * dt * dt
     x[1] += a_up * dt
-    Pn = np.zeros((4, 4))      # F P F^T by loops (see _scalar_update)
-    for i in range(4):
-        for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                for m in range(4):
-                    acc += F[i, k] * P[k, m] * F[j, m]
-            Pn[i, j] = acc
+    Pn = np.zeros((4, 4))
+    propagate_covariance(F, P, Pn)
     qv = q[0] * dt
     Pn[0, 0] += qv * dt * dt / 3.0
     Pn[0, 1] += qv * dt / 2.0

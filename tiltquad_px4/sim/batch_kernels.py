@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from tiltquad_px4.gnc.model_aided import filter_period as _kfm_period
+from tiltquad_px4.gnc.model_aided import propagate_covariance
 from tiltquad_px4.gnc.model_aided import propagate_thrust as _propagate
 from tiltquad_px4.gnc.model_aided import scalar_update as _scalar_update
 from tiltquad_px4.model.dynamics import B_WIND
@@ -342,16 +343,10 @@ def _kf_accel(e, sp, a_down, dt, has_baro) -> None:
     F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     G = np.array([0.5 * dt * dt, dt, 0.0])
     Pn = np.zeros((3, 3))
+    propagate_covariance(F, P, Pn)
     for i in range(3):
         for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                for m in range(3):
-                    acc += F[i, k] * P[k, m] * F[j, m]
-            Pn[i, j] = acc + sp[P_KFA_Q] * G[i] * G[j] * (1.0 / dt)
-    for i in range(3):
-        for j in range(3):
-            P[i, j] = Pn[i, j]
+            P[i, j] = Pn[i, j] + sp[P_KFA_Q] * G[i] * G[j] * (1.0 / dt)
     if has_baro:
         s = P[0, 0] + sp[P_KFA_R]
         k = np.array([P[0, 0] / s, P[1, 0] / s, P[2, 0] / s])
