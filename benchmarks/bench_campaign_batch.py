@@ -9,7 +9,8 @@ The samples carry the spreads of a real build: mass +-5 %, inertia +-15 %, K_T a
 motor and servo time constants +-30 %, sensor noise x0.5-2, a 1-cosine gust up to 3 m/s; the
 scenario is the first 20 s of attitude-steps.  Figures: the end-to-end rate (set-up, loop and
 metrics), the loop alone (the compiled kernels), the loop with one and with two numba threads,
-and the single-run rate on a subset of the same samples.
+the plant alone (``BatchPlant``, hover) on the same threads, and the single-run rate on a
+subset of the same samples.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ import numba
 import numpy as np
 from _results import Target, add_results_option, write_results
 
-from tiltquad_px4.model.linear import linearize
+from tiltquad_px4.model.dynamics import BatchPlant
+from tiltquad_px4.model.linear import hover_trim, linearize
 from tiltquad_px4.model.vehicle import Vehicle, load_vehicle
 from tiltquad_px4.model.wind import Wind
 from tiltquad_px4.sim import batch, batch_kernels
@@ -83,6 +85,16 @@ def run_batch(sc, nominal, samples, seeds) -> tuple[float, float]:
     return wall, timer.seconds
 
 
+def plant_only(v: Vehicle, n: int, steps: int) -> float:
+    """Vehicle-steps/s of the plant alone (BatchPlant, the same numba threads)."""
+    bp = BatchPlant(v, n)
+    pwm = np.tile(hover_trim(v).pwm, (n, 1))
+    bp.step(pwm, 10)
+    t0 = time.perf_counter()
+    bp.step(pwm, steps)
+    return n * steps / (time.perf_counter() - t0)
+
+
 def run_single(sc, nominal, samples, seeds) -> float:
     """Wall s of the same samples one at a time through Simulation, metrics included."""
     lin = linearize(nominal)
@@ -121,14 +133,15 @@ def main() -> int:
     steps = DURATION * 1000.0
     print("compiling (cached after the first run) ...", file=sys.stderr)
     run_batch(dataclasses.replace(sc, duration=0.1), v, samples[:2], seeds[:2])
-    threads = {}
+    threads, plant = {}, {}
     n_thr = min(n, 200)
     for k in (1, 2):
         numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
         _, loop = run_batch(sc, v, samples[:n_thr], seeds[:n_thr])
         threads[k] = n_thr * steps / loop
-        print(f"loop alone, {k} thread(s), {n_thr} samples: {threads[k] / 1e6:.2f} M "
-              "vehicle-steps/s")
+        plant[k] = plant_only(v, n_thr, int(steps) // 4)
+        print(f"{k} thread(s), {n_thr} samples: loop alone {threads[k] / 1e6:.2f} M, plant "
+              f"alone {plant[k] / 1e6:.2f} M vehicle-steps/s")
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     wall, loop = run_batch(sc, v, samples, seeds)
     rate, loop_rate = n * steps / wall, n * steps / loop
@@ -145,6 +158,8 @@ def main() -> int:
     figures = {"batch_vehicle_steps_per_s": rate, "loop_vehicle_steps_per_s": loop_rate,
                "loop_1_thread_vehicle_steps_per_s": threads[1],
                "loop_2_threads_vehicle_steps_per_s": threads[2],
+               "plant_alone_1_thread_vehicle_steps_per_s": plant[1],
+               "plant_alone_2_threads_vehicle_steps_per_s": plant[2],
                "single_run_vehicle_steps_per_s": single_rate,
                "speedup_vs_single_runs": rate / single_rate,
                "campaign_1000x20s_wall_s": campaign, "batch_wall_s": wall}

@@ -49,10 +49,10 @@ def _single(vehicle, scenario, seed, nominal, config=None, wind=None):
         for k, v in msg.items():
             c[k].append(v)
 
-    Simulation(vehicle, scenario, config or SimConfig(), seed=seed, wind=wind,
-               model_vehicle=nominal).run(sink)
+    config = config or SimConfig()
+    Simulation(vehicle, scenario, config, seed=seed, wind=wind, model_vehicle=nominal).run(sink)
     rec = {ch: {k: np.asarray(v) for k, v in c.items()} for ch, c in cols.items()}
-    return run_metrics(rec, scenario, {})
+    return run_metrics(rec, scenario, {"estimator": config.estimator})
 
 
 def _varied(v, mass=1.0, inertia=1.0, kt=1.0, tau=1.0):
@@ -155,3 +155,23 @@ def test_saturation_time_is_the_longest_stretch_at_a_limit(aliv3):
             longest = max(longest, run)
         assert got[name] == pytest.approx(longest * 0.025), name
     assert got["max"] > 0.2
+
+
+@pytest.mark.parametrize("config", [
+    SimConfig(estimator="thesis", tilt_compensation="reference"),
+    SimConfig(estimator="truth", tilt_compensation="off", dead_band_compensation=False),
+    SimConfig(estimator="accel-aided", altitude_gps=False),
+], ids=["thesis-reference", "truth-off", "accel-aided-no-gps"])
+def test_every_estimator_and_option_agrees_with_the_single_run(aliv3, config):
+    """With Algorithm 1 in the loop its rounding (another, equal order) feeds back, so the
+    loop agrees to 1e-6 relative; with the other estimators to 1e-9."""
+    sc = dataclasses.replace(load_scenario("estimation"), duration=4.0)
+    got = _flat(simulate_batch(sc, [aliv3], [5], config=config)[0])
+    want = _flat(_single(aliv3, sc, 5, aliv3, config=config))
+    rel = 1e-6 if config.estimator == "thesis" else 1e-9
+    for key, w in want.items():
+        if isinstance(w, float):
+            assert got[key] == pytest.approx(w, rel=rel, abs=1e-9), key
+        else:
+            assert got[key] == w, key
+    assert "/estimation/angle/rmse" in want
