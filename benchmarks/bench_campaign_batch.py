@@ -10,7 +10,8 @@ motor and servo time constants +-30 %, sensor noise x0.5-2, a 1-cosine gust up t
 scenario is the first 20 s of attitude-steps.  Figures: the end-to-end rate (set-up, loop and
 metrics), the loop alone (the compiled kernels), the loop with one and with two numba threads,
 the plant alone (``BatchPlant``, hover) on the same threads, and the single-run rate on a
-subset of the same samples.
+subset of the same samples.  The ``*_per_cpu_s`` figures (vehicle-steps per CPU second, one
+numba thread) hardly depend on how busy the machine is.
 """
 
 from __future__ import annotations
@@ -61,38 +62,43 @@ class LoopTimer:
     """Wall time spent inside the compiled kernels (wraps ``advance_batch``)."""
 
     def __init__(self) -> None:
-        self.seconds = 0.0
+        self.seconds = self.cpu_seconds = 0.0
         self._inner = batch_kernels.advance_batch
 
     def __call__(self, *args) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         self._inner(*args)
         self.seconds += time.perf_counter() - t0
+        self.cpu_seconds += time.process_time() - c0
 
 
-def run_batch(sc, nominal, samples, seeds) -> tuple[float, float]:
-    """(wall s end to end, wall s in the kernels) of one simulate_batch call."""
+def run_batch(sc, nominal, samples, seeds, cpu: dict | None = None) -> tuple[float, float]:
+    """(wall s end to end, wall s in the kernels) of one simulate_batch call; ``cpu``
+    receives the CPU seconds of both (all threads of the process)."""
     timer = LoopTimer()
     batch.bk.advance_batch = timer
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         batch.simulate_batch(sc, [s[0] for s in samples], seeds,
                              noise_scale=[s[1] for s in samples],
                              wind=[s[2] for s in samples], nominal=nominal)
         wall = time.perf_counter() - t0
+        if cpu is not None:
+            cpu["total"], cpu["loop"] = time.process_time() - c0, timer.cpu_seconds
     finally:
         batch.bk.advance_batch = timer._inner
     return wall, timer.seconds
 
 
-def plant_only(v: Vehicle, n: int, steps: int) -> float:
-    """Vehicle-steps/s of the plant alone (BatchPlant, the same numba threads)."""
+def plant_only(v: Vehicle, n: int, steps: int) -> tuple[float, float]:
+    """Vehicle-steps per wall second and per CPU second of the plant alone (BatchPlant,
+    the same numba threads)."""
     bp = BatchPlant(v, n)
     pwm = np.tile(hover_trim(v).pwm, (n, 1))
     bp.step(pwm, 10)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     bp.step(pwm, steps)
-    return n * steps / (time.perf_counter() - t0)
+    return (n * steps / (time.perf_counter() - t0), n * steps / (time.process_time() - c0))
 
 
 def run_single(sc, nominal, samples, seeds) -> float:
@@ -133,13 +139,15 @@ def main() -> int:
     steps = DURATION * 1000.0
     print("compiling (cached after the first run) ...", file=sys.stderr)
     run_batch(dataclasses.replace(sc, duration=0.1), v, samples[:2], seeds[:2])
-    threads, plant = {}, {}
+    threads, plant, cpu = {}, {}, {}
     n_thr = min(n, 200)
     for k in (1, 2):
         numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
-        _, loop = run_batch(sc, v, samples[:n_thr], seeds[:n_thr])
+        _, loop = run_batch(sc, v, samples[:n_thr], seeds[:n_thr], cpu if k == 1 else None)
         threads[k] = n_thr * steps / loop
-        plant[k] = plant_only(v, n_thr, int(steps) // 4)
+        plant[k], plant_cpu = plant_only(v, n_thr, int(steps) // 4)
+        if k == 1:
+            cpu["plant"] = plant_cpu
         print(f"{k} thread(s), {n_thr} samples: loop alone {threads[k] / 1e6:.2f} M, plant "
               f"alone {plant[k] / 1e6:.2f} M vehicle-steps/s")
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -160,6 +168,9 @@ def main() -> int:
                "loop_2_threads_vehicle_steps_per_s": threads[2],
                "plant_alone_1_thread_vehicle_steps_per_s": plant[1],
                "plant_alone_2_threads_vehicle_steps_per_s": plant[2],
+               "plant_alone_per_cpu_s": cpu["plant"],
+               "loop_per_cpu_s": n_thr * steps / cpu["loop"],
+               "end_to_end_per_cpu_s": n_thr * steps / cpu["total"],
                "single_run_vehicle_steps_per_s": single_rate,
                "speedup_vs_single_runs": rate / single_rate,
                "campaign_1000x20s_wall_s": campaign, "batch_wall_s": wall}
