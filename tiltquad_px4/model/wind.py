@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 __all__ = ["dryden_lengths", "dryden_psd", "dryden_sigmas", "FT", "gust_profile",
@@ -144,10 +145,29 @@ def _filtered_noise(sigma: float, length: float, speed: float, longitudinal: boo
     x = np.linalg.cholesky(p0 + 1e-300 * np.eye(len(p0))) @ rng.standard_normal(len(p0))
     w = rng.standard_normal((n, len(p0)))
     out = np.empty(n)
-    for k in range(n):
-        out[k] = float(c[0] @ x)
-        x = phi @ x + lq @ w[k]
+    _recursion(phi, lq, c[0].copy(), x, w, out)
     return out
+
+
+@njit(cache=True)
+def _recursion(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x: np.ndarray, w: np.ndarray,
+               out: np.ndarray) -> None:
+    """out[k] = c x_k, x_{k+1} = Phi x_k + L w_k (the discretised forming filter)."""
+    m = x.shape[0]
+    x = x.copy()
+    xn = np.empty(m)
+    for k in range(out.shape[0]):
+        acc = 0.0
+        for i in range(m):
+            acc += c[i] * x[i]
+        out[k] = acc
+        for i in range(m):
+            v = 0.0
+            for j in range(m):
+                v += phi[i, j] * x[j] + lq[i, j] * w[k, j]
+            xn[i] = v
+        for i in range(m):
+            x[i] = xn[i]
 
 
 def gust_profile(t: np.ndarray, peak: float, start: float, duration: float) -> np.ndarray:
