@@ -17,7 +17,7 @@ vehicle at the speed V (frozen turbulence: V is the mean wind speed for a hoveri
     Phi_w(omega) = sigma_w^2 (L_w / (pi V)) (1 + 3 (L_w omega / V)^2) / (1 + (L_w omega / V)^2)^2
 
 (Phi_v has Phi_w's form with L_v, sigma_v).  Each component is white noise through its forming
-filter, discretised exactly (Van Loan) at the sample period and started from its stationary
+filter, discretised exactly at the sample period and started from its stationary
 distribution, so a series has the standard's variance from its first sample.  The axes: u along
 the mean wind, v across it (horizontal), w down.
 
@@ -29,10 +29,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
-from scipy.linalg import expm, solve_discrete_lyapunov
+from numpy.polynomial.legendre import leggauss
 
 __all__ = ["dryden_lengths", "dryden_psd", "dryden_sigmas", "FT", "gust_profile",
            "MIN_ALTITUDE_M", "Wind", "wind_series"]
@@ -102,50 +103,56 @@ def dryden_psd(omega: np.ndarray, sigma: float, length: float, speed: float,
 
 
 def _forming_filter(sigma: float, length: float, speed: float, longitudinal: bool
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, C) of the Dryden forming filter driven by white noise of unit one-sided
-    intensity: H_u = sigma sqrt(2L/(pi V)) / (1 + tau s), H_w = sigma sqrt(L/(pi V))
-    (1 + sqrt(3) tau s) / (1 + tau s)^2, tau = L / V.  Two-sided unit intensity gives the
-    same variance with the gain times sqrt(1/2) sqrt(2), hence the pi in both."""
+                    ) -> tuple[float, np.ndarray]:
+    """tau = L / V and the output row C of the Dryden forming filter
+    H_u = k / (1 + tau s), k = sigma sqrt(2 L / (pi V)), or
+    H_w = k (1 + sqrt(3) tau s) / (1 + tau s)^2, k = sigma sqrt(L / (pi V)),
+    whose states (:func:`_filter_states`) do not depend on sigma."""
     tau = length / speed
     if longitudinal:
         k = sigma * math.sqrt(2.0 * length / (math.pi * speed))
-        # one-sided Phi = |H|^2 with noise of one-sided PSD 1, i.e. two-sided 1/2 over omega
-        return (np.array([[-1.0 / tau]]), np.array([[1.0]]), np.array([[k / tau]]))
+        return tau, np.array([k / tau])
     k = sigma * math.sqrt(length / (math.pi * speed))
-    # (1 + sqrt3 tau s) / (1 + tau s)^2 in controllable canonical form
-    a = np.array([[0.0, 1.0], [-1.0 / tau ** 2, -2.0 / tau]])
-    b = np.array([[0.0], [1.0]])
-    c = np.array([[k / tau ** 2, k * math.sqrt(3.0) / tau]])
-    return a, b, c
+    return tau, np.array([k / tau ** 2, k * math.sqrt(3.0) / tau])
 
 
-def _discretise(a: np.ndarray, b: np.ndarray, dt: float, intensity: float
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Qd) of x' = A x + B n, n white of two-sided intensity ``intensity`` (Van Loan)."""
-    n = a.shape[0]
-    m = np.zeros((2 * n, 2 * n))
-    m[:n, :n] = -a
-    m[:n, n:] = intensity * (b @ b.T)
-    m[n:, n:] = a.T
-    e = expm(m * dt)
-    phi = e[n:, n:].T
-    qd = phi @ e[:n, n:]
-    return phi, 0.5 * (qd + qd.T)
+@lru_cache(maxsize=256)
+def _filter_states(tau: float, dt: float, longitudinal: bool
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, chol(Qd), chol(P)) of the forming filter's states sampled at ``dt``: x' = -x / tau
+    + n (longitudinal) or the controllable canonical form of 1 / (1 + tau s)^2, driven by
+    white noise of one-sided unit spectrum over rad/s (two-sided intensity pi).
+
+    Exact discretisation: Phi = exp(A dt) in closed form (a double pole for the second
+    order), Qd = pi int_0^dt exp(A s) b b^T exp(A^T s) ds by 8-point Gauss-Legendre (smooth
+    integrand: exact to rounding), and the stationary covariance P of the continuous
+    Lyapunov equation A P + P A^T + pi b b^T = 0: pi tau / 2, or diag(pi tau^3 / 4, pi tau / 4).
+    """
+    r = math.exp(-dt / tau)
+    nodes, weights = leggauss(8)
+    s = 0.5 * dt * (nodes + 1.0)
+    e = np.exp(-s / tau)
+    if longitudinal:
+        phi = np.array([[r]])
+        p = np.array([[math.pi * tau / 2.0]])
+        g = e[:, None]
+    else:
+        phi = r * np.array([[1.0 + dt / tau, dt], [-dt / tau ** 2, 1.0 - dt / tau]])
+        p = np.diag([math.pi * tau ** 3 / 4.0, math.pi * tau / 4.0])
+        g = e[:, None] * np.column_stack([s, 1.0 - s / tau])
+    qd = math.pi * (g.T * (0.5 * dt * weights)) @ g
+    return phi, np.linalg.cholesky(qd), np.linalg.cholesky(p)
 
 
 def _filtered_noise(sigma: float, length: float, speed: float, longitudinal: bool,
                     n: int, dt: float, rng: np.random.Generator) -> np.ndarray:
     """``n`` samples of one Dryden component, stationary from the first."""
-    a, b, c = _forming_filter(sigma, length, speed, longitudinal)
-    # one-sided unit PSD over omega in [0, inf) = two-sided intensity pi (over rad/s)
-    phi, qd = _discretise(a, b, dt, math.pi)
-    p0 = solve_discrete_lyapunov(phi, qd)
-    lq = np.linalg.cholesky(qd + 1e-300 * np.eye(len(qd)))
-    x = np.linalg.cholesky(p0 + 1e-300 * np.eye(len(p0))) @ rng.standard_normal(len(p0))
-    w = rng.standard_normal((n, len(p0)))
+    tau, c = _forming_filter(sigma, length, speed, longitudinal)
+    phi, lq, l0 = _filter_states(tau, dt, longitudinal)
+    x = l0 @ rng.standard_normal(len(c))
+    w = rng.standard_normal((n, len(c)))
     out = np.empty(n)
-    _recursion(phi, lq, c[0].copy(), x, w, out)
+    _recursion(phi, lq, c, x, w, out)
     return out
 
 
