@@ -21,7 +21,7 @@ import pytest
 
 from tiltquad_px4.campaign import load_campaign
 from tiltquad_px4.campaign.engine import EngineSpec, flatten, run_chunk
-from tiltquad_px4.campaign.summary import replay_command
+from tiltquad_px4.campaign.summary import replay_command, write_worst_scenario
 from tiltquad_px4.cli import main
 from tiltquad_px4.model.vehicle import load_vehicle, vehicle_to_dict
 
@@ -58,7 +58,8 @@ def _same(a: list[dict], b: list[dict], skip: tuple[str, ...] = ()) -> None:
 @pytest.fixture(scope="module")
 def local_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("campaign") / "local"
-    code, stdout, err = _cli("sim", "campaign", str(QUICK), "--out", str(out), "--no-progress")
+    code, stdout, err = _cli("sim", "campaign", str(QUICK), "--out", str(out), "--no-progress",
+                             "--engine", "sequential")
     assert code == 0, err
     assert "pass rate" in stdout and "results.parquet (4 rows)" in stdout
     return out
@@ -78,8 +79,8 @@ def test_results_have_a_row_per_sample_with_parameters_metrics_and_verdicts(loca
     html = (local_run / "summary.html").read_text()
     assert "Pass rate." in html and "Wilson interval" in html and "Sensitivity" in html
     assert "tiltquad-px4 sim run" in html and 'data-figure="histograms"' in html
-    assert sorted(p.name for p in (local_run / "worst").iterdir()) == [
-        f"sample-{i}.toml" for i in range(4)]
+    names = {p.name for p in (local_run / "worst").iterdir()}
+    assert {f"sample-{i}.toml" for i in range(4)} | {"design.toml"} <= names
     assert not (local_run / "parts").exists()
 
 
@@ -88,7 +89,11 @@ def test_worst_sample_replays_bit_for_bit_with_sim_run(local_run, tmp_path):
     worst = max(rows, key=lambda r: r["worst_margin"])
     spec = EngineSpec(load_campaign(QUICK), "sequential", vehicle_to_dict(load_vehicle("aliv3")))
     vehicle = local_run / "worst" / f"sample-{worst['sample']}.toml"
-    words = shlex.split(replay_command(spec, worst, worst["scenario"], vehicle))
+    (tmp_path / "worst").mkdir()
+    scenario = write_worst_scenario(spec, tmp_path, worst, worst["scenario"])
+    words = shlex.split(replay_command(spec, worst, scenario, vehicle,
+                                       local_run / "worst" / "design.toml"))
+    assert f"{worst['sample']}" in (local_run / "summary.html").read_text()
     assert words[:3] == ["tiltquad-px4", "sim", "run"]
     out = tmp_path / "replay"
     words[words.index("--out") + 1] = str(out)
@@ -109,7 +114,8 @@ def test_a_sample_gives_the_same_row_in_any_chunk():
 def test_ctrl_c_keeps_every_finished_sample(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([str(BIN / "tiltquad-px4"), "sim", "campaign", str(QUICK), "--out",
-                             str(out), "--samples", "40", "--no-progress"],
+                             str(out), "--samples", "40", "--no-progress", "--engine",
+                             "sequential"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and not list((out / "parts").glob("part-*.parquet")):
@@ -165,7 +171,7 @@ def dask_cluster():
 def test_on_a_dask_cluster_the_results_equal_the_local_run(local_run, dask_cluster, tmp_path):
     out = tmp_path / "dask"
     code, _, err = _cli("sim", "campaign", str(QUICK), "--out", str(out), "--scheduler",
-                        dask_cluster, "--no-progress")
+                        dask_cluster, "--no-progress", "--engine", "sequential")
     assert code == 0, err
     assert f"the Dask scheduler at {dask_cluster} (2 workers)" in err
     _same(_table(out / "results.parquet"), _table(local_run / "results.parquet"))
@@ -210,17 +216,16 @@ def test_fleet_log_report_on_dask_equals_the_local_batch(shared_dir, dask_cluste
 def test_a_local_dask_cluster_gives_the_local_rows(local_run, tmp_path):
     out = tmp_path / "workers"
     code, _, err = _cli("sim", "campaign", str(QUICK), "--out", str(out), "--workers", "2",
-                        "--no-progress")
+                        "--no-progress", "--engine", "sequential")
     assert code == 0, err
     assert "a local Dask cluster of 2 processes" in err
     _same(_table(out / "results.parquet"), _table(local_run / "results.parquet"))
 
 
-def test_batch_engine_rows_carry_the_same_samples(local_run, tmp_path):
-    """The batched closed loop, when the build has it: the same samples, seeds and drawn
-    parameters, and every metrics.json key of the single run (its agreement with the
-    single-run simulator, per sample, is the batch loop's own test)."""
-    pytest.importorskip("tiltquad_px4.sim.batch")
+def test_batch_engine_rows_agree_with_the_sequential_engine(local_run, tmp_path):
+    """The batched closed loop flies the same samples as the single-run path: the same
+    seeds and drawn parameters, every metric of the single run (core tilt, saturation and box
+    from the batch's traces included) and the same verdicts."""
     out = tmp_path / "batch"
     code, _, err = _cli("sim", "campaign", str(QUICK), "--out", str(out), "--engine", "batch",
                         "--no-progress")
@@ -231,15 +236,13 @@ def test_batch_engine_rows_carry_the_same_samples(local_run, tmp_path):
         assert b["engine"] == "batch" and b["seed"] == a["seed"]
         assert {k: v for k, v in a.items() if k.startswith("param.")} == \
             {k: v for k, v in b.items() if k.startswith("param.")}
-        missing = {k for k in a if k.startswith("metric.step")} - set(b)
-        assert not missing, missing
-
-
-def test_batch_engine_missing_is_a_clear_error(tmp_path):
-    from tiltquad_px4.campaign.engine import batch_available
-
-    if batch_available():
-        pytest.skip("this build has the batched closed loop")
-    code, _, err = _cli("sim", "campaign", str(QUICK), "--out", str(tmp_path / "o"), "--engine",
-                        "batch", "--no-progress")
-    assert code == 2 and "--engine batch" in err and not (tmp_path / "o").exists()
+        for k, v in a.items():
+            if k.startswith(("metric.", "margin.")) and isinstance(v, float) and \
+                    "wall_time" not in k and "real_time" not in k:
+                assert k in b, k
+                if math.isnan(v):
+                    assert math.isnan(b[k]), k
+                else:
+                    assert b[k] == pytest.approx(v, rel=1e-6, abs=1e-6), (k, v, b[k])
+        assert {k: v for k, v in a.items() if k.startswith("pass")} == \
+            {k: v for k, v in b.items() if k.startswith("pass")}

@@ -198,14 +198,23 @@ def test_example_in_the_format_page_parses(tmp_path):
     assert c.parameters and c.scenarios
 
 
-def test_the_sequential_engine_says_it_flies_without_wind(doc):
-    from tiltquad_px4.campaign.engine import wind_note
+def test_campaign_winds_become_the_wind_model_of_both_engines():
+    """A campaign's [wind] dict into the wind model: the steady wind always, Dryden with its
+    intensity and scale length, a 1-cosine gust lasting gust_length / mean wind."""
+    from tiltquad_px4.campaign.engine import to_wind
 
-    c = load_campaign("aliv3-robustness")
-    assert "without wind" in wind_note(EngineSpec(c, "sequential", doc))
-    assert wind_note(EngineSpec(c, "batch", doc)) is None
-    calm = parse_campaign(MINIMAL, "calm.toml")
-    assert wind_note(EngineSpec(calm, "sequential", doc)) is None
+    base = {"steady_speed": 2.0, "direction_deg": 90.0, "gust_amplitude": 1.5,
+            "gust_length": 30.0, "gust_start": 3.0}
+    calm = to_wind({**base, "gust": "none"})
+    assert (calm.speed, calm.from_deg, calm.turbulence, calm.gust_speed) == (2.0, 90.0, False, 0)
+    dry = to_wind({**base, "gust": "dryden"})
+    assert dry.turbulence and dry.sigma == 1.5 and dry.length == 30.0 and dry.gust_speed == 0
+    gust = to_wind({**base, "gust": "1-cosine"})
+    assert not gust.turbulence and gust.gust_speed == 1.5 and gust.gust_from_deg == 90.0
+    assert gust.gust_start == 3.0 and gust.gust_duration == pytest.approx(30.0 / 2.0)
+    slow = to_wind({**base, "steady_speed": 0.0, "gust": "1-cosine"})
+    assert slow.gust_duration == pytest.approx(30.0)          # carried at 1 m/s at least
+    assert to_wind({**base, "gust": "dryden", "gust_amplitude": 0.0}).turbulence is False
 
 
 def test_results_parts_join_across_scenarios_with_different_columns(tmp_path):

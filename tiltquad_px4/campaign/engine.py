@@ -12,7 +12,6 @@ process or the machine.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import tempfile
 from dataclasses import dataclass
@@ -23,8 +22,8 @@ from tiltquad_px4.campaign.sampling import Sample, apply_draws, draw_samples, sc
 from tiltquad_px4.campaign.spec import ENGINES, Campaign
 from tiltquad_px4.errors import UserError
 
-__all__ = ["EngineSpec", "VOLATILE_METRICS", "batch_available", "flatten", "result_row",
-           "run_chunk", "sample_vehicle_doc", "sample_wind", "wind_note"]
+__all__ = ["EngineSpec", "VOLATILE_METRICS", "flatten", "result_row",
+           "nominal_vehicle", "run_chunk", "sample_vehicle_doc", "sample_wind", "to_wind"]
 
 #: metrics.json keys that measure the machine, not the flight: left out of the rows
 VOLATILE_METRICS = ("real_time_factor", "wall_time_s")
@@ -39,29 +38,9 @@ class EngineSpec:
     vehicle_doc: dict[str, Any]
 
     def check(self) -> None:
-        """UserError for an unknown engine or a batch engine this build does not have."""
+        """UserError for an unknown engine."""
         if self.engine not in ENGINES:
             raise UserError(f"--engine: {self.engine!r} is not one of {', '.join(ENGINES)}")
-        if self.engine == "batch" and not batch_available():
-            raise UserError("--engine batch: the batched closed loop (tiltquad_px4.sim.batch) "
-                            "is not part of this build; use --engine sequential")
-
-
-def wind_note(spec: EngineSpec) -> str | None:
-    """A note when the campaign has wind but the engine flies without it (the single-run
-    simulator has no wind model): the wind draws are then only carried in the results."""
-    w = spec.campaign.wind
-    windy = w.steady_speed > 0 or (w.gust != "none" and w.gust_amplitude > 0) or any(
-        p.key.startswith("wind.") for p in spec.campaign.parameters)
-    if windy and spec.engine == "sequential":
-        return ("the sequential engine flies without wind: the [wind] draws are carried in "
-                "the results, not flown (use --engine batch)")
-    return None
-
-
-def batch_available() -> bool:
-    """Whether the batched closed loop is installed."""
-    return importlib.util.find_spec("tiltquad_px4.sim.batch") is not None
 
 
 def flatten(metrics: dict, prefix: str = "metric.") -> dict[str, Any]:
@@ -116,7 +95,35 @@ def result_row(spec: EngineSpec, sample: Sample, scenario: str, metrics: dict) -
     return row
 
 
+def to_wind(d: dict[str, Any]) -> Any:
+    """The wind model's :class:`~tiltquad_px4.model.wind.Wind` of a campaign wind dict: the
+    steady wind, plus Dryden turbulence of intensity ``gust_amplitude`` (scale length
+    ``gust_length``) or a 1-cosine gust of peak ``gust_amplitude`` from the wind's direction,
+    lasting the time the mean wind (at least 1 m/s) takes to carry ``gust_length``."""
+    from tiltquad_px4.model.wind import Wind
+
+    base = {"speed": float(d["steady_speed"]), "from_deg": float(d["direction_deg"])}
+    amp = float(d["gust_amplitude"])
+    if d["gust"] == "dryden" and amp > 0.0:
+        return Wind(**base, turbulence=True, sigma=amp, length=float(d["gust_length"]))
+    if d["gust"] == "1-cosine" and amp > 0.0:
+        return Wind(**base, gust_speed=amp, gust_from_deg=base["from_deg"],
+                    gust_start=float(d["gust_start"]),
+                    gust_duration=float(d["gust_length"]) / max(base["speed"], 1.0))
+    return Wind(**base)
+
+
+def nominal_vehicle(spec: EngineSpec) -> Any:
+    """The campaign's vehicle as its file gives it: the design the autopilot flies with
+    (trim, LQR, thrust model) on every sample's plant."""
+    from tiltquad_px4.model.vehicle import parse_vehicle
+
+    return parse_vehicle(spec.vehicle_doc, spec.campaign.vehicle)
+
+
 def _sequential(spec: EngineSpec, samples: list[Sample], scenarios: dict) -> list[dict]:
+    from dataclasses import replace
+
     from tiltquad_px4.gnc.control import WEIGHT_SETS
     from tiltquad_px4.model.vehicle import parse_vehicle
     from tiltquad_px4.recording import read_recording
@@ -124,13 +131,16 @@ def _sequential(spec: EngineSpec, samples: list[Sample], scenarios: dict) -> lis
     from tiltquad_px4.sim.simulator import SimConfig
 
     config = SimConfig(weights=WEIGHT_SETS[spec.campaign.weights])
+    nominal = nominal_vehicle(spec)
     rows = []
     for s in samples:
         vehicle = parse_vehicle(sample_vehicle_doc(spec, s), f"sample {s.index}")
+        wind = to_wind(sample_wind(spec.campaign, s))
         for name, scenario in scenarios.items():
             with tempfile.TemporaryDirectory(prefix="tiltquad-campaign-") as tmp:
-                metrics = run_to_folder(vehicle, scenario, tmp, seed=s.seed, config=config,
-                                        plots=False, progress=False)
+                metrics = run_to_folder(vehicle, replace(scenario, wind=wind), tmp, seed=s.seed,
+                                        config=config, plots=False, progress=False,
+                                        model_vehicle=nominal)
                 crit = spec.campaign.criteria_for(name)
                 metrics.update(flight_envelope(read_recording(f"{tmp}/run.mcap"), vehicle, crit))
             rows.append(result_row(spec, s, name, metrics))
@@ -141,18 +151,20 @@ def _batch(spec: EngineSpec, samples: list[Sample], scenarios: dict) -> list[dic
     from tiltquad_px4.gnc.control import WEIGHT_SETS
     from tiltquad_px4.model.vehicle import parse_vehicle
     from tiltquad_px4.sim.batch import simulate_batch
+    from tiltquad_px4.sim.simulator import SimConfig
 
     c = spec.campaign
-    vehicles = [parse_vehicle(sample_vehicle_doc(spec, s, with_noise=False), f"sample {s.index}")
+    vehicles = [parse_vehicle(sample_vehicle_doc(spec, s), f"sample {s.index}")
                 for s in samples]
     seeds = [s.seed for s in samples]
-    noise = [s.values.get("noise_scale", 1.0) for s in samples]
-    wind = [sample_wind(c, s) for s in samples]
-    controller = None if c.weights == "tuned" else WEIGHT_SETS[c.weights]
+    wind = [to_wind(sample_wind(c, s)) for s in samples]
+    config = SimConfig(weights=WEIGHT_SETS[c.weights])
     rows = []
     for name, scenario in scenarios.items():
-        metrics = simulate_batch(scenario, vehicles, seeds, noise_scale=noise, wind=wind,
-                                 controller=controller)
+        crit = c.criteria_for(name)
+        metrics = simulate_batch(
+            scenario, vehicles, seeds, wind=wind, nominal=nominal_vehicle(spec), config=config,
+            extra=lambda rec, i, crit=crit: flight_envelope(rec, vehicles[i], crit))
         rows += [result_row(spec, s, name, m) for s, m in zip(samples, metrics)]
     return rows
 

@@ -15,7 +15,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from tiltquad_px4.campaign.engine import EngineSpec, run_chunk, wind_note
+from tiltquad_px4.campaign.engine import EngineSpec, run_chunk
 from tiltquad_px4.campaign.executor import open_executor
 from tiltquad_px4.campaign.results import join_parts, read_results, write_part
 from tiltquad_px4.campaign.spec import Campaign
@@ -95,8 +95,7 @@ def run_campaign(campaign: Campaign, out: Path, *, engine: str = "sequential",
     try:
         _prepare(out)
         if on_ready is not None:
-            note = wind_note(spec)
-            on_ready(executor.where + (f"\nnote: {note}" if note else ""))
+            on_ready(executor.where)
         bar = _progress(campaign.samples, progress)
         interrupted = False
         done = 0

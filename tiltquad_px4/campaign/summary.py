@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import shlex
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,10 +22,11 @@ from tiltquad_px4.campaign.analysis import (
     sensitivity,
     worst_samples,
 )
-from tiltquad_px4.campaign.engine import EngineSpec, sample_vehicle_doc, sample_wind, wind_note
+from tiltquad_px4.campaign.engine import EngineSpec, sample_vehicle_doc, sample_wind
 from tiltquad_px4.campaign.sampling import Sample
 
-__all__ = ["HISTOGRAM_COLUMNS", "replay_command", "write_summary", "write_worst_vehicles"]
+__all__ = ["HISTOGRAM_COLUMNS", "replay_command", "write_summary", "write_worst_scenario",
+           "write_worst_vehicles"]
 
 #: histogrammed columns of results.parquet (those present)
 HISTOGRAM_COLUMNS = ("worst_margin", "margin.settle", "margin.rise", "metric.drift_m",
@@ -33,20 +35,51 @@ HISTOGRAM_COLUMNS = ("worst_margin", "margin.settle", "margin.rise", "metric.dri
 N_WORST = 5
 
 
-def replay_command(spec: EngineSpec, sample: dict[str, Any], scenario: str, vehicle: Path
-                   ) -> str:
-    """The ``sim run`` command that flies ``sample`` of ``scenario`` again."""
-    words = ["tiltquad-px4", "sim", "run", scenario, "--vehicle", str(vehicle),
+def replay_command(spec: EngineSpec, sample: dict[str, Any], scenario: str, vehicle: Path,
+                   design: Path | None = None) -> str:
+    """The ``sim run`` command that flies ``sample`` of ``scenario`` again: the sample's
+    vehicle file flown with the autopilot designed for ``design`` (the campaign's vehicle).
+    ``scenario`` is the scenario file with the sample's wind (:func:`write_worst_scenario`)."""
+    words = ["tiltquad-px4", "sim", "run", str(scenario), "--vehicle", str(vehicle),
              "--seed", str(sample["seed"])]
+    if design is not None:
+        words += ["--design-vehicle", str(design)]
     if spec.campaign.weights != "tuned":
         words += ["--weights", spec.campaign.weights]
-    words += ["--out", f"replay-{sample['sample']}-{Path(scenario).stem}"]
+    words += ["--out", f"replay-{sample['sample']}-{Path(str(scenario)).stem}"]
     return shlex.join(words)
 
 
 def _sample_of(record: dict[str, Any]) -> Sample:
     values = {k[6:]: v for k, v in record.items() if k.startswith("param.")}
     return Sample(record["sample"], record["seed"], values, {})
+
+
+def _toml_loads(text: str) -> dict:
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:                                       # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    return tomllib.loads(text)
+
+
+def write_worst_scenario(spec: EngineSpec, out: Path, sample: dict[str, Any],
+                         scenario: str) -> Path:
+    """``out/worst/sample-<i>-<scenario>.toml``: the campaign's scenario with the sample's
+    wind as its ``[wind]`` table, as both engines flew it."""
+    import dataclasses
+
+    import tomli_w
+
+    from tiltquad_px4.campaign.engine import to_wind
+    from tiltquad_px4.sim.scenarios import scenario_text
+
+    text, _ = scenario_text(scenario)
+    doc = _toml_loads(text)
+    doc["wind"] = dataclasses.asdict(to_wind(sample_wind(spec.campaign, _sample_of(sample))))
+    path = out / "worst" / f"sample-{sample['sample']}-{Path(scenario).stem}.toml"
+    path.write_text(tomli_w.dumps(doc), encoding="utf-8")
+    return path
 
 
 def write_worst_vehicles(spec: EngineSpec, out: Path, worst: list[dict[str, Any]]
@@ -63,6 +96,7 @@ def write_worst_vehicles(spec: EngineSpec, out: Path, worst: list[dict[str, Any]
         path = folder / f"sample-{s.index}.toml"
         path.write_text(tomli_w.dumps(sample_vehicle_doc(spec, s)), encoding="utf-8")
         paths[s.index] = path
+    (folder / "design.toml").write_text(tomli_w.dumps(spec.vehicle_doc), encoding="utf-8")
     return paths
 
 
@@ -114,10 +148,12 @@ def _worst_block(spec: EngineSpec, out: Path, samples: list[dict[str, Any]],
         gust = "-" if wind["gust"] == "none" else f"{wind['gust']} {wind['gust_amplitude']:.2f} m/s"
         body.append([w["sample"], _name(w["worst"]), w["worst_margin"],
                      ", ".join(failed) or "-", gust,
-                     replay_command(spec, w, w["worst"], paths[w["sample"]])])
+                     replay_command(spec, w, write_worst_scenario(spec, out, w, w["worst"]),
+                                    paths[w["sample"]], out / "worst" / "design.toml")])
     return [{"h2": "Worst samples"},
             {"p": "Each replays as one sim run with its vehicle file (drawn parameters and "
-                  "sensor noise) and seed."},
+                  "sensor noise), its scenario file (the drawn wind), its seed and the "
+                  "autopilot designed for the campaign's vehicle (worst/design.toml)."},
             {"table": {"head": ["sample", "scenario", "worst margin", "failed", "wind",
                                 "replay"], "rows": body, "left": 2}}]
 
@@ -147,10 +183,6 @@ def write_summary(spec: EngineSpec, out: Path, rows: list[dict[str, Any]], outco
     if outcome.interrupted:
         blocks.append({"banner": "warn", "title": "Interrupted.",
                        "text": f"{outcome.samples_done} of {outcome.samples} samples ran."})
-    note = wind_note(spec)
-    if note:
-        blocks.append({"banner": "warn", "title": "Wind.",
-                       "text": note[0].upper() + note[1:] + "."})
     blocks += [{"p": f"{c.description} Vehicle {c.vehicle}, controller weights {c.weights}, "
                      f"seed {c.seed}, engine {spec.engine}, run on {outcome.where}."},
                {"h2": "Pass rate by scenario and criterion"}, _rates_table(rows, c.scenarios)]

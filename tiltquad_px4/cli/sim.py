@@ -89,6 +89,10 @@ def register(sub: Any) -> None:
                    help="rotor counter-tilt keeping the thrust vertical (default estimate)")
     p.add_argument("--no-plots", action="store_true",
                    help="skip the figures (summary.html and the PNGs)")
+    p.add_argument("--design-vehicle", metavar="NAME|FILE", default=None,
+                   type=path_word("a vehicle name or TOML file"),
+                   help="the vehicle the autopilot is designed for (trim, LQR, thrust model) "
+                        "while --vehicle is flown (default: --vehicle)")
     p.add_argument("--png", action="store_true",
                    help="also write the figures as PNG for print (attitude.png, ...)")
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
@@ -119,9 +123,9 @@ def _add_campaign(ssub: Any) -> None:
                         "this process)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing Dask scheduler, tcp://HOST:PORT")
-    p.add_argument("--engine", choices=("sequential", "batch"), default="sequential",
-                   help="sequential (one simulation per sample, as sim run; default) or "
-                        "batch (the samples of a chunk together in compiled code)")
+    p.add_argument("--engine", choices=("sequential", "batch"), default="batch",
+                   help="batch (the samples of a chunk together in compiled code; default) "
+                        "or sequential (one simulation per sample, exactly as sim run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_campaign)
 
@@ -178,9 +182,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         mixer = mixer_for(args.vehicle, vehicle, args.mixer, args.aux_mixer)
     elif args.mixer or args.aux_mixer:
         raise UserError("--mixer/--aux-mixer: only used with --controller cascade")
+    design = load_vehicle(args.design_vehicle) if args.design_vehicle else None
     metrics = run_to_folder(vehicle, scenario, args.out, seed=args.seed, config=config,
                             mixer=mixer, plots=not args.no_plots, live_port=live_port(args),
-                            png=args.png and not args.no_plots)
+                            png=args.png and not args.no_plots, model_vehicle=design)
     if args.json:
         print(json.dumps(metrics, indent=2))
     else:

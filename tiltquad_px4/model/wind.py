@@ -51,7 +51,8 @@ class Wind:
     direction it blows from, clockwise from north [deg]; turbulence: Dryden turbulence on
     top of it (intensity from ``speed``, or ``sigma`` [m/s] for sigma_w when > 0); altitude
     [m] for the scale lengths; gust: a 1-cosine gust of peak ``gust_speed`` [m/s] from
-    ``gust_from_deg`` starting at ``gust_start`` [s] lasting ``gust_duration`` [s].
+    ``gust_from_deg`` starting at ``gust_start`` [s] lasting ``gust_duration`` [s]; length:
+    when > 0, the turbulence's scale length [m] on all three axes instead of the standard's.
     """
 
     speed: float = 0.0
@@ -63,6 +64,7 @@ class Wind:
     gust_from_deg: float = 0.0
     gust_start: float = 0.0
     gust_duration: float = 1.0
+    length: float = 0.0
 
     @property
     def calm(self) -> bool:
@@ -196,7 +198,7 @@ def wind_series(wind: Wind, n: int, dt: float, rng: np.random.Generator) -> np.n
     out += wind.speed * along
     if wind.turbulence and wind.speed > 0.0:
         sig = dryden_sigmas(wind.speed, wind.altitude, wind.sigma)
-        lens = dryden_lengths(wind.altitude)
+        lens = dryden_lengths(wind.altitude) if wind.length <= 0.0 else (wind.length,) * 3
         across = np.array([-along[1], along[0], 0.0])
         for axis, s, ln, lon in zip((along, across, np.array([0.0, 0.0, 1.0])), sig, lens,
                                     (True, False, False)):

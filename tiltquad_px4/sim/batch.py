@@ -301,7 +301,8 @@ def simulate_batch(scenario: Scenario, vehicles: Sequence[Vehicle], seeds: Seque
                    controller: BatchController | Sequence[BatchController] | None = None,
                    progress: Callable[[float], None] | None = None,
                    nominal: Vehicle | None = None, config: SimConfig | None = None,
-                   block: int = 512, saturation: bool = False) -> list[dict]:
+                   block: int = 512, saturation: bool = False,
+                   extra: Callable[[dict, int], dict] | None = None) -> list[dict]:
     """Fly ``scenario`` with every (vehicle, seed) sample; one metrics.json dict per sample.
 
     Parameters
@@ -328,6 +329,10 @@ def simulate_batch(scenario: Scenario, vehicles: Sequence[Vehicle], seeds: Seque
     saturation : bool
         Add ``saturation_s`` to every dict: the longest time [s] each actuator (by name)
         was commanded at its PWM limit without a break, and ``max`` over them.
+    extra : callable, optional
+        ``extra(rec, i)`` adds its dict to sample ``i``'s metrics; ``rec`` holds the sample's
+        traces as the channels of a recording read back (``/truth/state``, ``/reference``,
+        ``/actuators/pwm``), as :func:`~tiltquad_px4.recording.read_recording` gives them.
     """
     config = config if config is not None else SimConfig()
     n = len(vehicles)
@@ -354,9 +359,10 @@ def simulate_batch(scenario: Scenario, vehicles: Sequence[Vehicle], seeds: Seque
             if progress is not None:
                 progress((b0 + frac * m) / n)
 
+        extra_b = None if extra is None else (lambda rec, i, b0=b0: extra(rec, b0 + i))
         out += _run_block(scenario, config, sched, lin, nominal, list(vehicles[sl]),
                           [int(s) for s in seeds[sl]], scales[sl], winds[sl], ctrls[sl], part,
-                          saturation)
+                          saturation, extra=extra_b)
     return out
 
 
@@ -435,7 +441,7 @@ def _run_block(scenario: Scenario, cfg: SimConfig, sched: _Schedule, lin: Linear
                nominal: Vehicle, vehicles: list[Vehicle], seeds: list[int],
                scales: list[float], winds: list[Wind | None], ctrls: list[BatchController],
                progress: Callable[[float], None], saturation: bool = False,
-               chunk: int = 40) -> list[dict]:
+               chunk: int = 40, extra: Callable[[dict, int], dict] | None = None) -> list[dict]:
     """One block of samples from take-off to the end, then their metrics."""
     wall0 = time.perf_counter()
     vs = [with_noise_scale(v, s) for v, s in zip(vehicles, scales)]
@@ -475,7 +481,24 @@ def _run_block(scenario: Scenario, cfg: SimConfig, sched: _Schedule, lin: Linear
         for i, m in enumerate(out):
             m["saturation_s"] = _saturation(traces[2][i], pwm_min, pwm_max, tick_dt,
                                             nominal.actuator_names)
+    if extra is not None:
+        for i, m in enumerate(out):
+            m.update(extra(_record(sched, cfg, traces, i, nm), i))
     return out
+
+
+def _record(sched: _Schedule, cfg: SimConfig, traces: tuple, i: int, n_motors: int) -> dict:
+    """Sample ``i``'s truth, reference and PWM commands as a recording read back."""
+    truth_tr, _, pwm = traces
+    dt = 1.0 / cfg.plant_rate
+    t_truth = (np.arange(truth_tr.shape[1]) + 1) * sched.n_rec * dt
+    t_est = (np.arange(sched.n_periods) + 1) * sched.ntick * dt
+    names = ("roll", "pitch", "yaw", "x", "y", "z", "vx", "vy", "vz", "p", "q", "r")
+    return {"/truth/state": {"t": t_truth, **{k: truth_tr[i, :, j] for j, k in enumerate(names)}},
+            "/reference": {"t": t_est, **{k: sched.refs[:, 6 + j]
+                                          for j, k in enumerate(ReferenceGenerator.ORDER)}},
+            "/actuators/pwm": {"t": t_est, "motor_us": pwm[i, :, :n_motors],
+                               "servo_us": pwm[i, :, n_motors:]}}
 
 
 def _saturation(pwm: np.ndarray, lo: np.ndarray, hi: np.ndarray, tick_dt: float,
@@ -496,15 +519,11 @@ def _saturation(pwm: np.ndarray, lo: np.ndarray, hi: np.ndarray, tick_dt: float,
 def _metrics(scenario: Scenario, cfg: SimConfig, sched: _Schedule, traces: tuple, i: int,
              name: str, seed: int, source: str, wall: float) -> dict:
     """run_metrics of sample ``i`` from its traces (the channels metrics.json reads)."""
-    truth_tr, est_tr, _ = traces
+    est_tr = traces[1]
     dt = 1.0 / cfg.plant_rate
-    t_truth = (np.arange(truth_tr.shape[1]) + 1) * sched.n_rec * dt
     t_est = (np.arange(sched.n_periods) + 1) * sched.ntick * dt
-    names = ("roll", "pitch", "yaw", "x", "y", "z", "vx", "vy", "vz", "p", "q", "r")
-    rec: dict[str, dict[str, np.ndarray]] = {
-        "/truth/state": {"t": t_truth, **{k: truth_tr[i, :, j] for j, k in enumerate(names)}},
-        "/reference": {"t": t_est, **{k: sched.refs[:, 6 + j]
-                                      for j, k in enumerate(ReferenceGenerator.ORDER)}}}
+    rec = _record(sched, cfg, traces, i, 0)
+    del rec["/actuators/pwm"]
     for c, topic in enumerate(("/estimate/state", "/estimate/thesis", "/estimate/improved",
                                "/estimate/accel_aided")):
         cols = est_tr[i, :, 5 * c:5 * c + 5]

@@ -57,10 +57,11 @@ def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: i
                   config: SimConfig | None = None, mixer: Callable | None = None,
                   plots: bool = True, progress: bool = True, linear_model: Any = None,
                   extra_info: dict | None = None, live_port: int | None = None,
-                  png: bool = False) -> dict:
+                  png: bool = False, model_vehicle: Any = None) -> dict:
     """Simulate ``scenario`` and write run.mcap, metrics.json and, with ``plots``, the
     interactive summary.html (:mod:`tiltquad_px4.sim.page`) into ``out_dir``; with ``png``
-    also the PNG figures for print.
+    also the PNG figures for print. ``model_vehicle``: the vehicle the autopilot was designed
+    for (trim, LQR, thrust model), default ``vehicle``.
 
     The recording carries Foxglove's frames and scene of the vehicle
     (:class:`~tiltquad_px4.recording.scene.VehicleScene`); with ``live_port`` its channels are
@@ -73,7 +74,8 @@ def run_to_folder(vehicle: Any, scenario: Scenario, out_dir: str | Path, seed: i
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{out}: cannot create the output folder: {exc.strerror}") from None
-    sim = Simulation(vehicle, scenario, config, seed=seed, mixer=mixer, linear_model=linear_model)
+    sim = Simulation(vehicle, scenario, config, seed=seed, mixer=mixer, linear_model=linear_model,
+                     model_vehicle=model_vehicle)
     info = {"vehicle": vehicle.name, "seed": seed, "controller": config.controller,
             "estimator": config.estimator, "weights": config.weights.source,
             "attitude_rate_hz": config.attitude_rate, "altitude_rate_hz": config.altitude_rate,

@@ -41,7 +41,7 @@ from tiltquad_px4.errors import UserError
 from tiltquad_px4.model.wind import Wind
 
 __all__ = ["ANGLE_SIGNALS", "BUILTIN", "load_scenario", "parse_scenario", "parse_wind",
-           "ReferenceStep", "Scenario", "SIGNALS"]
+           "ReferenceStep", "Scenario", "scenario_text", "SIGNALS"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -142,7 +142,7 @@ _WIND_KEYS = {"speed": ("number", 0.0, False), "from_deg": ("number", None, Fals
               "turbulence": ("bool", None, False), "sigma": ("number", 0.0, False),
               "altitude": ("number", 0.0, True), "gust_speed": ("number", 0.0, False),
               "gust_from_deg": ("number", None, False), "gust_start": ("number", 0.0, False),
-              "gust_duration": ("number", 0.0, True)}
+              "gust_duration": ("number", 0.0, True), "length": ("number", 0.0, False)}
 
 
 def parse_wind(table: object, src: str, duration: float | None = None,
@@ -246,18 +246,21 @@ def _metric_flags(data: dict, src: str) -> dict:
     return met
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in scenario by name, or a scenario TOML file; raises UserError on bad input."""
+def scenario_text(name_or_path: str | Path) -> tuple[str, str]:
+    """The TOML text of a built-in scenario or a scenario file, and its name for messages."""
     s = str(name_or_path)
     if s in BUILTIN:
         text = resources.files(__package__).joinpath(f"{s}.toml").read_text(encoding="utf-8")
-        src = f"{s}.toml (built-in)"
-    else:
-        path = Path(s)
-        if not path.is_file():
-            raise UserError(f"{s}: no such scenario (built-in: {', '.join(BUILTIN)}) or file")
-        text = path.read_text(encoding="utf-8")
-        src = str(path)
+        return text, f"{s}.toml (built-in)"
+    path = Path(s)
+    if not path.is_file():
+        raise UserError(f"{s}: no such scenario (built-in: {', '.join(BUILTIN)}) or file")
+    return path.read_text(encoding="utf-8"), str(path)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name, or a scenario TOML file; raises UserError on bad input."""
+    text, src = scenario_text(name_or_path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
