@@ -34,6 +34,7 @@ GROUPS = [
     "sitl",
     "demo",
     "log",
+    "companion",
 ]
 
 
