@@ -132,6 +132,10 @@ def _autopilot(env) -> StandInAutopilot:
         legacy = legacy or (functions is None and "set MIXER" in text)
     else:
         _info("no airframe found: default outputs (motors 1.., servos after)")
+    if env.get("PX4_STANDIN_SERVOS_ACTUATOR_SET") == "1" and functions is None:
+        functions = {i: 101 + i for i in range(4)}          # servos on Actuator Set 1..
+        functions.update({4 + j: 301 + j for j in range(4)})
+        _info("servo outputs: Peripheral via Actuator Set 1-4 (functions 301-304)")
     vehicle = load_vehicle(env.get("PX4_STANDIN_VEHICLE", "aliv3"))
     mixer = env.get("PX4_STANDIN_MIXER")
     if mixer is None and legacy and airframe is not None:

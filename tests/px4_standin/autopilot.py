@@ -23,6 +23,7 @@ EARTH_RADIUS_M = 6378137.0
 MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 3, 4, 6
 SUB_TAKEOFF, SUB_LOITER, SUB_LAND = 2, 3, 6
 MODES = {"takeoff": (MAIN_AUTO, SUB_TAKEOFF), "hold": (MAIN_AUTO, SUB_LOITER),
+         "position": (MAIN_POSCTL, 0),
          "land": (MAIN_AUTO, SUB_LAND), "offboard": (MAIN_OFFBOARD, 0)}
 #: MAV_LANDED_STATE
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
@@ -41,11 +42,16 @@ def read_output_functions(path: str | Path) -> dict[int, int]:
 
 @dataclass
 class Setpoint:
-    """Offboard attitude setpoint (SET_ATTITUDE_TARGET)."""
+    """Offboard set-point: SET_ATTITUDE_TARGET (``q``, ``thrust``) or
+    SET_POSITION_TARGET_LOCAL_NED (``position``, ``acceleration``: NaN where ignored, and
+    ``yaw``), as PX4's mavlink_receiver.cpp fills ``trajectory_setpoint``."""
 
-    q: np.ndarray
+    q: np.ndarray | None
     thrust: float
     time: float
+    position: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
+    yaw: float = math.nan
 
 
 @dataclass
@@ -55,7 +61,7 @@ class Params:
     values: dict = field(default_factory=lambda: {
         "MIS_TAKEOFF_ALT": 2.5, "MPC_TKO_SPEED": 1.0, "MPC_LAND_SPEED": 0.7,
         "COM_DISARM_PRFLT": 10.0, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": 0.5,
-        "MAV_SYS_ID": 1.0, "COM_RCL_EXCEPT": 0.0})
+        "MAV_SYS_ID": 1.0, "COM_RCL_EXCEPT": 0.0, "COM_OBL_RC_ACT": 0.0})
 
 
 class StandInAutopilot:
@@ -83,6 +89,9 @@ class StandInAutopilot:
         self.yaw_sp = 0.0
         self.takeoff_alt = None
         self.offboard_sp: Setpoint | None = None
+        #: Peripheral via Actuator Set 1-6 (functions 301-306): NaN until set, then they
+        #: persist (PX4 src/lib/mixer_module/functions/FunctionActuatorSet.hpp)
+        self.actuator_set = [math.nan] * 6
         self.armed_time = 0.0
         self.land_quiet_since: float | None = None
         self.stale = {k: StaleDetector() for k in ("accel", "gyro", "mag", "baro")}
@@ -234,6 +243,56 @@ class StandInAutopilot:
     def set_attitude_target(self, q, thrust: float) -> None:
         self.offboard_sp = Setpoint(np.asarray(q, float), float(thrust), self.t)
 
+    def set_position_target(self, m) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED: each ignored field NaN, as
+        PX4's ``handle_message_set_position_target_local_ned``; the velocity fields are not
+        followed by the stand-in (the companion does not use them)."""
+        mask = int(m.type_mask)
+        if int(m.coordinate_frame) != 1:
+            return
+
+        def take(values, first_bit):
+            return np.array([math.nan if mask & (first_bit << i) else float(v)
+                             for i, v in enumerate(values)])
+
+        pos = take((m.x, m.y, m.z), 1)
+        acc = take((m.afx, m.afy, m.afz), 64)
+        yaw = math.nan if mask & 1024 else float(m.yaw)
+        if np.all(np.isnan(pos)) and np.all(np.isnan(acc)):
+            return
+        self.offboard_sp = Setpoint(None, 0.0, self.t, pos, acc, yaw)
+
+    def set_actuators(self, params, index: int) -> None:
+        """MAV_CMD_DO_SET_ACTUATOR: params 1-6 of set ``index`` (only 0 exists); a NaN
+        leaves its output unchanged (FunctionActuatorSet.hpp)."""
+        if index != 0:
+            return
+        for i, v in enumerate(params[:6]):
+            if math.isfinite(v):
+                self.actuator_set[i] = float(v)
+
+    def _offboard_loss(self, pos) -> None:
+        """COM_OBL_RC_ACT (src/modules/commander/failsafe/failsafe.cpp,
+        ``fromOffboardLossActParam``): 0 position mode, 4 land, others: hold."""
+        act = int(self.params.values["COM_OBL_RC_ACT"])
+        self.say("Offboard lost: failsafe")
+        self.pos_sp = pos.copy()
+        if act == 4:
+            self.land()
+        else:
+            self.mode = "position" if act == 0 else "hold"
+
+    def _offboard_target(self, sp: Setpoint, pos, vel, dt: float):
+        """Attitude and thrust for a position-target set-point (x/y: position or
+        acceleration; z position; yaw), PositionControl's per-axis set-points."""
+        p = sp.position
+        pos_sp = np.where(np.isnan(p), pos, p)
+        acc_xy = None
+        if np.isnan(p[0]) and not np.isnan(sp.acceleration[0]):
+            acc_xy = sp.acceleration[0:2]
+        yaw = self.yaw_sp if math.isnan(sp.yaw) else sp.yaw
+        return self.ctrl.position(pos, vel, pos_sp, yaw, dt, None, acc_xy)
+
     # -- control ------------------------------------------------------------------------------
     def _idle_outputs(self) -> list[float]:
         """Mixer outputs -1..1 of a disarmed / idle vehicle: motors at min, servos centred."""
@@ -281,9 +340,9 @@ class StandInAutopilot:
         if self.mode == "offboard":
             sp = self.offboard_sp
             if sp is None or self.t - sp.time > self.params.values["COM_OF_LOSS_T"]:
-                self.say("Offboard lost: holding")
-                self.mode = "hold"
-                self.pos_sp = pos.copy()
+                self._offboard_loss(pos)
+            elif sp.q is None:
+                q_sp, thrust = self._offboard_target(sp, pos, vel, dt)
             else:
                 q_sp = sp.q
                 thrust = sp.thrust
@@ -322,6 +381,9 @@ class StandInAutopilot:
                 out[ch] = round((v[func - 101] + 1.0) / 2.0, 3)
             elif 201 <= func < 201 + len(v) - nm:
                 out[ch] = round(v[nm + func - 201] / 0.002) * 0.002
+            elif 301 <= func <= 306:             # Actuator Set: NaN -> the disarmed value
+                a = self.actuator_set[func - 301]
+                out[ch] = round(a / 0.002) * 0.002 if math.isfinite(a) else 0.0
         return out
 
     # -- telemetry helpers --------------------------------------------------------------------

@@ -96,14 +96,24 @@ class FlightController:
         self.vel_int = np.zeros(3)
         self.cascade.reset()
 
-    def position(self, pos, vel, pos_sp, yaw_sp: float, dt: float, vz_sp_override=None):
-        """Position/velocity loops -> (attitude quaternion setpoint, thrust command 0..1)."""
+    def position(self, pos, vel, pos_sp, yaw_sp: float, dt: float, vz_sp_override=None,
+                 acc_xy=None):
+        """Position/velocity loops -> (attitude quaternion setpoint, thrust command 0..1).
+
+        ``acc_xy``: an offboard x/y acceleration set-point with no x/y position or velocity
+        set-point; as PX4's PositionControl (``_velocityControl``: NaN set-points add nothing
+        through ``ControlMath::addIfNotNanVector3f``, the NaN velocity error leaves the x/y
+        integral unchanged) it passes straight to the thrust direction."""
         vel_sp = np.clip(self.pos_p * (np.asarray(pos_sp) - pos), -self.vel_max, self.vel_max)
         if vz_sp_override is not None:
             vel_sp[2] = vz_sp_override
         err = vel_sp - vel
+        if acc_xy is not None:
+            err[0:2] = 0.0
         self.vel_int = np.clip(self.vel_int + err * dt, -2.0, 2.0)
         acc_sp = self.vel_p * err + self.vel_i * self.vel_int
+        if acc_xy is not None:
+            acc_sp[0:2] = acc_xy
         f = self.mass * (acc_sp - np.array([0.0, 0.0, self.g]))     # NED force wanted
         if f[2] > -0.1 * self.mass * self.g:
             f[2] = -0.1 * self.mass * self.g

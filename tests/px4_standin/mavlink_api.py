@@ -5,7 +5,8 @@ Enough of PX4's side for MAVSDK and pymavlink scripts: HEARTBEAT with PX4 custom
 SYS_STATUS health bits, ATTITUDE(_QUATERNION), LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
 EXTENDED_SYS_STATE, HOME_POSITION, GPS_RAW_INT, STATUSTEXT; COMMAND_LONG/INT arm (400),
 take-off (22), land (21), set mode (176), message requests (511, 512, 520) with COMMAND_ACK;
-PARAM_* for a few parameters; SET_ATTITUDE_TARGET for offboard.
+PARAM_* for a few parameters; SET_ATTITUDE_TARGET and SET_POSITION_TARGET_LOCAL_NED for
+offboard; MAV_CMD_DO_SET_ACTUATOR (Actuator Set outputs 301-306).
 """
 
 from __future__ import annotations
@@ -172,6 +173,8 @@ class Telemetry:
                                                     m.get_srcSystem(), m.get_srcComponent()))
         elif kind == "SET_ATTITUDE_TARGET":
             ap.set_attitude_target(m.q, m.thrust)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            ap.set_position_target(m)
         elif kind == "PARAM_REQUEST_READ":
             name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id
             self._param_value(link, name)
@@ -196,6 +199,9 @@ class Telemetry:
 
     def _command(self, link: UdpLink, cmd: int, p) -> int:
         ap = self.ap
+        if cmd == M.MAV_CMD_DO_SET_ACTUATOR:      # NaN = leave; the commander acks it
+            ap.set_actuators(list(p[:6]), int(p[6] + 0.5) if math.isfinite(p[6]) else -1)
+            return M.MAV_RESULT_ACCEPTED
         p = [0.0 if isinstance(x, float) and math.isnan(x) and i < 4 else x
              for i, x in enumerate(p)]               # MAVSDK sends NaN for unused params
         ok, bad, unsup = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED

@@ -1,6 +1,8 @@
 """Built-in missions of the stand-in, timed on simulated time (deterministic) -- TEST STAND-IN.
 
 ``hover``: arm when ready, take off to 2 m, hold 10 s, land.
+``takeoff-hold``: arm, take off to 2 m and hover until the simulator stops (a companion
+takes over from there).
 ``yaw``: as hover, then the thesis' flight-test yaw manoeuvre (section 5.3) in hold: yaw +90 deg
 and back, then a full turn in four quick 90 deg steps, hold, land.
 """
@@ -12,8 +14,8 @@ import math
 
 class Mission:
     def __init__(self, name: str, autopilot) -> None:
-        if name not in ("hover", "yaw"):
-            raise SystemExit(f"unknown mission {name!r} (hover, yaw)")
+        if name not in ("hover", "yaw", "takeoff-hold"):
+            raise SystemExit(f"unknown mission {name!r} (hover, yaw, takeoff-hold)")
         self.name = name
         self.ap = autopilot
         self.phase = "wait-ready"
@@ -47,6 +49,8 @@ class Mission:
             elif dt > 0.5 and ap.takeoff_alt is None:
                 ap.takeoff(ap.home_lla[2] + 2.0)
         elif self.phase == "hover":
+            if self.name == "takeoff-hold":
+                return                       # hovers until the simulator stops
             if dt >= 10.0:
                 self._next("steps", t)
                 self.step_index = 0
