@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from typing import Any
@@ -78,6 +79,9 @@ def register(sub: Any) -> None:
                    help="plant step rate, 1..100000 Hz (default 1000 Hz)")
     p.add_argument("--tilt-compensation", choices=TILT_COMPENSATION, default="estimate",
                    help="rotor counter-tilt keeping the thrust vertical (default estimate)")
+    p.add_argument("--companion", action="store_true",
+                   help="the companion's lateral law owns the tilt servos (50 Hz) while a "
+                        "model of PX4 holds altitude, yaw and a level core (motors only)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
     add_live_options(p)
@@ -129,7 +133,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = build_config(args)
     config.check()
     mixer = None
-    if args.controller == "cascade":
+    if args.companion:
+        from tiltquad_px4.companion.in_sim import companion_mixer
+
+        if args.mixer or args.aux_mixer:
+            raise UserError("--companion: PX4 allocates the motors alone; no --mixer")
+        config = dataclasses.replace(config, controller="cascade")
+        mixer = companion_mixer(vehicle)
+    elif args.controller == "cascade":
         from tiltquad_px4.sim.mixer_loop import mixer_for
 
         mixer = mixer_for(args.vehicle, vehicle, args.mixer, args.aux_mixer)

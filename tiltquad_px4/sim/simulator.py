@@ -202,6 +202,9 @@ class Simulation:
         if config.controller == "cascade" and mixer is None:
             raise UserError("controller: 'cascade' needs a mixer (normalised commands -> PWM)")
         self.mixer = mixer
+        #: the companion's lateral law in the loop (``sim run --companion``): it owns the
+        #: servos and gives PX4's attitude set-point (tiltquad_px4.companion.in_sim)
+        self.companion = getattr(mixer, "companion", None)
         gains = config.cascade
         if mixer is not None and hasattr(mixer, "hover_thrust"):
             gains = dataclasses.replace(gains, hover_thrust=mixer.hover_thrust(self.trim_pwm))
@@ -544,18 +547,25 @@ class _ClosedLoop:
         c = sim.cascade
         q = quaternion_from_euler(*x_est[6:9])
         q_sp = quaternion_from_euler(ref["roll"], ref["pitch"], ref["yaw"])
-        if sim.cascade_position_mode:     # PX4 position mode; attitude steps fly altitude mode
+        servo_pwm = None
+        if sim.companion is not None:
+            q_sp, self.thrust, servo_pwm = sim.companion(self.step * self.dt, x_est, ref,
+                                                         self.tick_dt)
+        elif sim.cascade_position_mode:   # PX4 position mode; attitude steps fly altitude mode
             q_sp, self.thrust = c.position(x_est[9:12], x_est[3:6], (ref["x"], ref["y"],
                                            ref["z"]), ref["yaw"], sim.vehicle.gravity,
                                            self.tick_dt)
         rates_sp = c.attitude(q, q_sp)
         torque = c.rates(x_est[0:3], rates_sp, self.tick_dt)
-        if alt_tick and not sim.cascade_position_mode:
+        if alt_tick and not sim.cascade_position_mode and servo_pwm is None:
             tilt = math.cos(x_est[6]) * math.cos(x_est[7])
             self.thrust = c.thrust(x_est[11], x_est[5], ref["z"], tilt,
                                    self.n.alt * self.tick_dt)
         cmd = np.array([torque[0], torque[1], torque[2], self.thrust])
-        return np.clip(np.asarray(sim.mixer(cmd), dtype=float), sim.pwm_min, sim.pwm_max)
+        pwm = np.asarray(sim.mixer(cmd), dtype=float)
+        if servo_pwm is not None:
+            pwm[sim.vehicle.n_motors:] = servo_pwm
+        return np.clip(pwm, sim.pwm_min, sim.pwm_max)
 
     def _ref_changed(self, ref: dict) -> bool:
         vals = [ref[k] for k in ReferenceGenerator.ORDER]
