@@ -66,6 +66,8 @@ class StandInEstimator:
         self.gps_ok_since: float | None = None
         self.origin: tuple[float, float, float] | None = None   # lat, lon, alt of the first fix
         self.last_mag = None
+        self.accel_gps = np.zeros(3)          #: NED, from successive GPS velocities, m/s^2
+        self._last_gps_vel: tuple[float, np.ndarray] | None = None
 
     @property
     def q(self) -> np.ndarray:
@@ -85,8 +87,10 @@ class StandInEstimator:
                 self.attitude.initialise(accel, self.last_mag)
                 self.attitude_ok = True
             return
+        # the horizontal acceleration from the GPS velocity: a tilt-rotor accelerates sideways
+        # with a level core, and PX4's EKF2 sees that through GPS velocity fusion
         self.attitude.update(np.asarray(gyro, float), accel,
-                             None if mag is None else self.last_mag, dt)
+                             None if mag is None else self.last_mag, dt, self.accel_gps)
         a_ned = rotation_matrix(self.attitude.q) @ accel + np.array([0.0, 0.0, self.g])
         self.height.predict(a_ned[2], dt)
         self.axes[0].predict(a_ned[0], dt)
@@ -113,6 +117,11 @@ class StandInEstimator:
             self.origin = origin_lla
             self.axes[0].x[0] = north
             self.axes[1].x[0] = east
+        v_now = np.array([vel_ned[0], vel_ned[1], 0.0])
+        if self._last_gps_vel is not None and t > self._last_gps_vel[0]:
+            a = (v_now - self._last_gps_vel[1]) / (t - self._last_gps_vel[0])
+            self.accel_gps = 0.5 * self.accel_gps + 0.5 * a
+        self._last_gps_vel = (t, v_now)
         for i, (p, v) in enumerate(((north, vel_ned[0]), (east, vel_ned[1]))):
             self.axes[i].correct(0, p, self.gps_pos_var[i])
             self.axes[i].correct(1, v, self.gps_vel_var)

@@ -58,11 +58,15 @@ class Setpoint:
 
 @dataclass(frozen=True)
 class LateralGains:
-    """Gains of the lateral cascade (names after PX4's MPC_XY_P, MPC_XY_VEL_*_ACC)."""
+    """Gains of the lateral cascade (names after PX4's MPC_XY_P, MPC_XY_VEL_*_ACC).
 
-    pos_p: float = 1.0            #: 1/s
-    vel_p: float = 2.0            #: 1/s
-    vel_i: float = 0.4            #: 1/s^2
+    The defaults keep a 2 m step well damped with the estimate up to 0.4 s late (a 50 Hz
+    MAVLink estimate of a GPS-aided filter); PX4's own defaults (0.95, 1.8, 0.4) act on its
+    estimate inside PX4, without the link's delay."""
+
+    pos_p: float = 0.7            #: 1/s
+    vel_p: float = 1.4            #: 1/s
+    vel_i: float = 0.2            #: 1/s^2
     vel_max: float = 1.0          #: m/s
     int_limit: float = 0.5        #: m/s^2, limit of the integral's acceleration
     #: m/s^2 limit of the demand; None: the servo share, max_lateral_force / m (level core)

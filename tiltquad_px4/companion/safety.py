@@ -29,7 +29,7 @@ TRIM_REPEATS = 5
 #: seconds between OFFBOARD requests with ``engage``
 ENGAGE_RETRY_S = 1.0
 #: an estimate older than this is no estimate, s
-ESTIMATE_TIMEOUT_S = 0.5
+ESTIMATE_TIMEOUT_S = 1.0
 
 
 @dataclass(frozen=True)
