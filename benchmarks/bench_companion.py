@@ -4,7 +4,7 @@ Run:  python benchmarks/bench_companion.py [--seconds 10] [--rate 50] [--results
 Targets: the loop holds >= 50 Hz (paced at ``--rate``; timing within 1 %) with <= 1 ms of
 CPU per cycle on this machine (a Raspberry Pi class computer is about 4x slower).
 
-The peer (this script with ``--peer PORT``, its own process) plays PX4's side of the MAVLink
+The peer (``benchmarks/_px4_peer.py``, its own process) plays PX4's side of the MAVLink
 UDP link: HEARTBEAT armed in OFFBOARD, LOCAL_POSITION_NED and ATTITUDE at 50 Hz,
 EXTENDED_SYS_STATE in air, COMMAND_ACK for every command.  The companion runs in this process
 exactly as ``tiltquad-px4 companion --maneuver step-x --record FILE`` does (set-point,
@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -29,40 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MAVLINK20", "1")
 
+from _px4_peer import peer  # noqa: E402
 from _results import Target, add_results_option, write_results  # noqa: E402
 
 TARGETS = [Target("loop_rate_hz", ">=", 49.5), Target("cpu_per_cycle_ms", "<=", 1.0)]
-
-
-def peer(port: int) -> None:
-    """PX4's side: telemetry to the companion's port, an ACK for every command."""
-    from pymavlink import mavutil
-
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
-                                      source_component=1)
-    mav = conn.mav
-    t0 = time.monotonic()
-    next_hb = next_tm = t0
-    while True:
-        now = time.monotonic()
-        if now >= next_hb:
-            next_hb += 0.5
-            mav.heartbeat_send(2, 12, 128 | 1, 6 << 16, 4)        # armed, OFFBOARD
-            mav.extended_sys_state_send(0, 2)                       # in air
-        if now >= next_tm:
-            next_tm += 0.02
-            ms = int((now - t0) * 1000)
-            mav.local_position_ned_send(ms, 0.0, 0.0, -2.0, 0.0, 0.0, 0.0)
-            mav.attitude_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        m = conn.recv_match(blocking=True, timeout=0.005)
-        if m is not None and m.get_type() == "COMMAND_LONG":
-            mav.command_ack_send(m.command, 0)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def law_cost(n: int = 2000) -> float:
@@ -85,12 +53,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="run length (default 10 s)")
     ap.add_argument("--rate", type=float, default=50.0, help="loop rate (default 50 Hz)")
-    ap.add_argument("--peer", type=int, metavar="PORT", help=argparse.SUPPRESS)
     add_results_option(ap, "bench_companion")
     args = ap.parse_args()
-    if args.peer is not None:
-        peer(args.peer)
-        return 0
     from tiltquad_px4.companion.connection import parse_connection
     from tiltquad_px4.companion.lateral import safe_lateral_force
     from tiltquad_px4.companion.runner import CompanionConfig, run_companion
@@ -98,18 +62,12 @@ def main() -> int:
     from tiltquad_px4.model.vehicle import load_vehicle
 
     v = load_vehicle("aliv3")
-    port = free_udp_port()
-    proc = subprocess.Popen([sys.executable, __file__, "--peer", str(port)])
-    try:
-        with tempfile.TemporaryDirectory() as d:
-            cfg = CompanionConfig(parse_connection(f"udpin://127.0.0.1:{port}"), args.rate,
-                                  safe_lateral_force(v), args.seconds,
-                                  record_path=str(Path(d) / "companion.mcap"))
-            res = run_companion(v, cfg, ScriptedSource(MANEUVERS["step-x"], "step-x"),
-                                threading.Event())
-    finally:
-        proc.terminate()
-        proc.wait(10)
+    with peer(telemetry=True) as port, tempfile.TemporaryDirectory() as d:
+        cfg = CompanionConfig(parse_connection(f"udpin://127.0.0.1:{port}"), args.rate,
+                              safe_lateral_force(v), args.seconds,
+                              record_path=str(Path(d) / "companion.mcap"))
+        res = run_companion(v, cfg, ScriptedSource(MANEUVERS["step-x"], "step-x"),
+                            threading.Event())
     fig = {"loop_rate_hz": round(res.rate_hz, 2),
            "cpu_per_cycle_ms": round(res.cpu_per_cycle_s * 1e3, 4),
            "send_per_cycle_ms": round(res.send_s / max(res.cycles, 1) * 1e3, 4),

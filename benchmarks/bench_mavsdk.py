@@ -27,8 +27,6 @@ import argparse
 import asyncio
 import json
 import os
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -36,6 +34,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MAVLINK20", "1")
 
+from _px4_peer import free_udp_port, peer  # noqa: E402
 from _results import Target, add_results_option, write_results  # noqa: E402
 
 TARGETS = [Target("mavsdk_native_cpu_ms", "<=", 0.5)]
@@ -44,29 +43,6 @@ SETPOINT = {"time_boot_ms": 0, "target_system": 1, "target_component": 1,
             "vx": 0.0, "vy": 0.0, "vz": 0.0, "afx": 0.3, "afy": -0.1, "afz": 0.0,
             "yaw": 0.0, "yaw_rate": 0.0}
 VALUES = [0.01, -0.02, 0.03, -0.04]
-
-
-def peer(port: int) -> None:
-    """PX4's side: heartbeats to the client's port, an ACK for every command."""
-    from pymavlink import mavutil
-
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
-                                      source_component=1)
-    next_hb = time.monotonic()
-    while True:
-        if time.monotonic() >= next_hb:
-            next_hb += 0.5
-            conn.mav.heartbeat_send(2, 12, 128 | 1, 6 << 16, 4)
-        m = conn.recv_match(blocking=True, timeout=0.01)
-        if m is not None and m.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
-            conn.mav.command_ack_send(m.command, 0, 0, 0, m.get_srcSystem(),
-                                      m.get_srcComponent())
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _median(xs: list[float]) -> float:
@@ -141,7 +117,7 @@ def run_grpc(port: int, cycles: int) -> dict:
     from mavsdk_grpc.offboard import AccelerationNed
 
     async def go() -> dict:
-        drone = System(port=_free_port())
+        drone = System(port=free_udp_port())
         await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
         async for state in drone.core.connection_state():
             if state.is_connected:
@@ -163,29 +139,21 @@ def run_grpc(port: int, cycles: int) -> dict:
     return asyncio.run(go())
 
 
-def measure(name: str, fn, cycles: int) -> dict:
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, __file__, "--peer", str(port)])
-    try:
+def measure(fn, cycles: int) -> dict:
+    """``fn(port, cycles)`` against a peer (heartbeats and acknowledgements only)."""
+    with peer(telemetry=False) as port:
         return fn(port, cycles)
-    finally:
-        proc.terminate()
-        proc.wait(10)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cycles", type=int, default=500, help="set-points per library")
-    ap.add_argument("--peer", type=int, metavar="PORT", help=argparse.SUPPRESS)
     add_results_option(ap, "bench_mavsdk")
     args = ap.parse_args()
-    if args.peer is not None:
-        peer(args.peer)
-        return 0
     fig = {}
     for name, fn in (("pymavlink", run_pymavlink), ("mavsdk_native", run_native),
                      ("mavsdk_grpc", run_grpc)):
-        r = measure(name, fn, args.cycles if name != "mavsdk_grpc" else args.cycles // 5)
+        r = measure(fn, args.cycles if name != "mavsdk_grpc" else args.cycles // 5)
         print(f"{name:14s} " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else
                                          f"{k} {v}" for k, v in r.items()))
         fig.update({f"{name}_{k}": (round(v, 4) if isinstance(v, float) else v)

@@ -120,6 +120,7 @@ class Px4Link:
         self.target = (1, 1)
         self.t0 = time.monotonic()
         self.sends = 0
+        self.send_s = 0.0             #: wall time spent in sends, s
 
     def receive(self) -> list:
         """Every message waiting now (non-blocking)."""
@@ -136,11 +137,13 @@ class Px4Link:
 
     def _send(self, fn, *args) -> None:
         with self.lock:
+            t0 = time.perf_counter()
             try:
                 fn(*args)
                 self.sends += 1
             except (OSError, ConnectionError):
                 pass                                       # link down: PX4 must cope
+            self.send_s += time.perf_counter() - t0
 
     def setpoint(self, z: float, yaw: float, ax: float, ay: float) -> None:
         """SET_POSITION_TARGET_LOCAL_NED: z position, yaw, x/y acceleration (NED)."""

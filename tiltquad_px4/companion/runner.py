@@ -43,7 +43,7 @@ class CompanionResult:
     cycles: int = 0
     wall_s: float = 0.0
     cpu_s: float = 0.0
-    send_s: float = 0.0
+    send_s: float = 0.0          #: wall time in the link's sends
     active_cycles: int = 0
     servo_limited_cycles: int = 0
     states: list[str] = field(default_factory=list)
@@ -104,7 +104,6 @@ class _Loop:
             return False
         e = tr.estimate
         out = sp = None
-        s0 = time.perf_counter()
         if act.run_law:
             if self.origin is None:
                 self.origin, self.t_active, self.step_index = \
@@ -129,7 +128,6 @@ class _Loop:
             if act.request_offboard:
                 self.say("companion: asking PX4 for OFFBOARD")
                 self.link.request_offboard()
-        res.send_s += time.perf_counter() - s0
         if self.rec is not None:
             self._record(t_rel, act.state, e, sp, out)
         return True
@@ -166,6 +164,7 @@ class _Loop:
 
     def close(self) -> None:
         self.result.actuator_acks = self.tracker.acks
+        self.result.send_s = self.link.send_s
         for link in (self.link, self.gcs):
             if link is not None:
                 link.close()
