@@ -159,3 +159,26 @@ def test_level_translation_table():
     diag = [s for s in LEVEL_TRANSLATION if s.dx and s.dy]
     assert all(math.hypot(s.dx, s.dy) == pytest.approx(2.0) and s.dx == s.dy for s in diag)
     assert all(s.hold_s == 10.0 for s in LEVEL_TRANSLATION)
+
+
+def test_tracker_follows_the_first_autopilot_and_ignores_other_systems():
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink.dialects.v20 import common as m2
+
+    from tiltquad_px4.companion.px4_link import Px4Tracker
+
+    def wire(sysid, msg):
+        mav = m2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        return m2.MAVLink(None).parse_buffer(msg.pack(mav))[0]
+
+    tr = Px4Tracker()
+    tr.on_message(wire(255, m2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)), 0.0)  # a GCS
+    assert tr.system is None
+    tr.on_message(wire(3, m2.MAVLink_heartbeat_message(2, 12, 128 | 1, 6 << 16, 4, 3)), 0.1)
+    tr.on_message(wire(1, m2.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)), 0.2)
+    tr.on_message(wire(1, m2.MAVLink_local_position_ned_message(0, 9, 9, 9, 0, 0, 0)), 0.2)
+    tr.on_message(wire(3, m2.MAVLink_local_position_ned_message(0, 1, 2, -3, 0, 0, 0)), 0.3)
+    assert tr.system == 3 and tr.armed and tr.offboard       # PX4 main mode 6, armed bit
+    assert (tr.estimate.x, tr.estimate.y, tr.estimate.z) == (1.0, 2.0, -3.0)

@@ -102,6 +102,11 @@ def test_setpoints_and_actuator_commands_as_px4_reads_them(aliv3, tmp_path):
     assert all(abs(m.z + 2.5) < 1e-6 and abs(m.yaw - 0.3) < 1e-6 for m in late)
     # while trimming at the end: a hold of where PX4 is, no acceleration
     assert sps[-1].z == -2.0 and sps[-1].afx == 0.0 and sps[-1].afy == 0.0
+    # the estimate asked for at the loop's rate, from the first system heard
+    intervals = {int(m.param1): m.param2 for m in px4.received
+                 if m.get_type() == "COMMAND_LONG" and m.command == 511}
+    assert intervals[32] == intervals[30] == 20000.0 and intervals[245] == 200000.0
+    assert all(m.target_system == 1 for m in px4.received if m.get_type() == "COMMAND_LONG")
     # FunctionActuatorSet.hpp: param7 = 0 is the first set; params 5-6 NaN leave those outputs
     assert all(m.param7 == 0 and math.isnan(m.param5) and math.isnan(m.param6) for m in acts)
     # 1.5 m north, 0.5 m west, yaw 0.3 rad: a body force forward (theta2 = theta4 < 0,

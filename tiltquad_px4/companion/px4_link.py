@@ -12,6 +12,7 @@ Sent, each from PX4 v1.17's handling:
   leaves one unchanged, param 7 = 0, the first set
   (``src/lib/mixer_module/functions/FunctionActuatorSet.hpp``); the commander acknowledges it.
 - COMMAND_LONG MAV_CMD_DO_SET_MODE (176) with PX4's OFFBOARD main mode (6).
+- COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL (511): the estimate at the loop's rate.
 """
 
 from __future__ import annotations
@@ -59,7 +60,9 @@ class Estimate:
 
 
 class Px4Tracker:
-    """PX4's state from the messages it sends (no I/O: feed it with :meth:`on_message`)."""
+    """PX4's state from the messages it sends (no I/O: feed it with :meth:`on_message`).
+
+    The first autopilot heard is PX4; messages of other systems on the link are ignored."""
 
     def __init__(self) -> None:
         self.estimate = Estimate()
@@ -72,6 +75,8 @@ class Px4Tracker:
         """Take one received message at ``now`` (s, monotonic)."""
         kind = m.get_type()
         e = self.estimate
+        if self.system is not None and m.get_srcSystem() != self.system:
+            return                                        # another vehicle on the link
         if kind == "HEARTBEAT":
             if m.autopilot == _MAV_AUTOPILOT_INVALID:
                 return                                    # a ground station or a peer
@@ -156,6 +161,14 @@ class Px4Link:
         p = [float(v) for v in values[:6]] + [math.nan] * (6 - min(6, len(values)))
         self._send(self.mav.command_long_send, *self.target, _MAV_CMD_DO_SET_ACTUATOR, 0,
                    *p, 0.0)
+
+    def request_streams(self, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (511) for LOCAL_POSITION_NED and ATTITUDE at
+        ``rate_hz`` and EXTENDED_SYS_STATE at 5 Hz (PX4's ``mavlink_receiver.cpp`` sets the
+        stream rate of the link the command came on)."""
+        for msg_id, hz in ((32, rate_hz), (30, rate_hz), (245, 5.0)):
+            self._send(self.mav.command_long_send, *self.target, 511, 0, float(msg_id),
+                       1e6 / hz, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def request_offboard(self) -> None:
         """DO_SET_MODE: PX4's OFFBOARD (custom main mode 6)."""

@@ -69,6 +69,7 @@ class _Loop:
         self.law = LateralLaw(vehicle, cfg.max_lateral_force)
         self.trim = [actuator_set_value(s, 0.0) for s in vehicle.servos]
         self.link = Px4Link(cfg.connect)
+        self.link.target = (0, 0)                 # until PX4 is heard
         self.gcs = Px4Link(cfg.gcs) if cfg.gcs is not None else None
         self.tracker = Px4Tracker()
         self.safety = Safety(engage=cfg.engage)
@@ -88,8 +89,9 @@ class _Loop:
                 if forwarded and m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                     self.source.on_message(m)
         tr = self.tracker
-        if tr.system is not None:
+        if tr.system is not None and self.link.target != (tr.system, tr.component):
             self.link.target = (tr.system, tr.component)
+            self.link.request_streams(self.cfg.rate_hz)   # PX4 found: the estimate's rate
 
     def cycle(self, now: float, t_rel: float) -> bool:
         """One cycle; False once stopped."""
