@@ -102,6 +102,9 @@ def test_setpoints_and_actuator_commands_as_px4_reads_them(aliv3, tmp_path):
     assert all(abs(m.z + 2.5) < 1e-6 and abs(m.yaw - 0.3) < 1e-6 for m in late)
     # while trimming at the end: a hold of where PX4 is, no acceleration
     assert sps[-1].z == -2.0 and sps[-1].afx == 0.0 and sps[-1].afy == 0.0
+    # an onboard controller's heartbeat once a second
+    beats = [m for m in px4.received if m.get_type() == "HEARTBEAT"]
+    assert len(beats) >= 3 and {(m.type, m.autopilot) for m in beats} == {(18, 8)}
     # the estimate asked for at the loop's rate, from the first system heard
     intervals = {int(m.param1): m.param2 for m in px4.received
                  if m.get_type() == "COMMAND_LONG" and m.command == 511}

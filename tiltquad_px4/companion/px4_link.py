@@ -162,6 +162,11 @@ class Px4Link:
         self._send(self.mav.command_long_send, *self.target, _MAV_CMD_DO_SET_ACTUATOR, 0,
                    *p, 0.0)
 
+    def heartbeat(self) -> None:
+        """HEARTBEAT of an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot), so
+        that PX4 knows the companion's address on a link where it talks first."""
+        self._send(self.mav.heartbeat_send, 18, _MAV_AUTOPILOT_INVALID, 0, 0, 4)
+
     def request_streams(self, rate_hz: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL (511) for LOCAL_POSITION_NED and ATTITUDE at
         ``rate_hz`` and EXTENDED_SYS_STATE at 5 Hz (PX4's ``mavlink_receiver.cpp`` sets the

@@ -76,6 +76,7 @@ class _Loop:
         self.origin: Origin | None = None
         self.t_active = 0.0
         self.step_index = -1
+        self.next_heartbeat = 0.0
         self.result = CompanionResult()
 
     def receive(self, now: float) -> None:
@@ -104,6 +105,9 @@ class _Loop:
                      f"{'OFFBOARD' if tr.offboard else 'not OFFBOARD'})")
         if act.state == "stopped":
             return False
+        if now >= self.next_heartbeat:
+            self.next_heartbeat = now + 1.0
+            self.link.heartbeat()
         e = tr.estimate
         out = sp = None
         if act.run_law:
