@@ -182,3 +182,10 @@ def test_tracker_follows_the_first_autopilot_and_ignores_other_systems():
     tr.on_message(wire(3, m2.MAVLink_local_position_ned_message(0, 1, 2, -3, 0, 0, 0)), 0.3)
     assert tr.system == 3 and tr.armed and tr.offboard       # PX4 main mode 6, armed bit
     assert (tr.estimate.x, tr.estimate.y, tr.estimate.z) == (1.0, 2.0, -3.0)
+    tr.on_message(wire(3, m2.MAVLink_extended_sys_state_message(0, 2)), 0.4)     # in air
+    tr.on_message(wire(3, m2.MAVLink_heartbeat_message(2, 12, 129, (4 << 16) | (2 << 24), 4,
+                                                       3)), 0.4)            # AUTO.TAKEOFF
+    assert not tr.status(0.4).airborne                  # --engage waits for the climb's end
+    tr.on_message(wire(3, m2.MAVLink_heartbeat_message(2, 12, 129, (4 << 16) | (3 << 24), 4,
+                                                       3)), 0.5)            # AUTO.LOITER
+    assert tr.status(0.5).airborne

@@ -39,6 +39,8 @@ SETPOINT_TYPE_MASK = 1 | 2 | 8 | 16 | 32 | 256 | 2048
 #: the messages that make PX4's estimate
 ESTIMATE_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE")
 _MAV_CMD_DO_SET_ACTUATOR = 187
+#: PX4 custom main mode AUTO and its TAKEOFF sub mode (px4_custom_mode.h)
+_PX4_MAIN_AUTO, _PX4_SUB_TAKEOFF = 4, 2
 _MAV_CMD_DO_SET_MODE = 176
 _MAV_AUTOPILOT_INVALID = 8
 _MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -67,7 +69,7 @@ class Px4Tracker:
     def __init__(self) -> None:
         self.estimate = Estimate()
         self.system = self.component = None
-        self.armed = self.offboard = self.airborne = False
+        self.armed = self.offboard = self.airborne = self.taking_off = False
         self.t_heartbeat = self.t_position = self.t_attitude = None
         self.acks = 0
 
@@ -82,8 +84,9 @@ class Px4Tracker:
                 return                                    # a ground station or a peer
             self.system, self.component = m.get_srcSystem(), m.get_srcComponent()
             self.armed = bool(m.base_mode & 128)
-            self.offboard = bool(m.base_mode & 1) and (m.custom_mode >> 16) & 0xFF == \
-                PX4_MAIN_OFFBOARD
+            main, sub = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
+            self.offboard = bool(m.base_mode & 1) and main == PX4_MAIN_OFFBOARD
+            self.taking_off = main == _PX4_MAIN_AUTO and sub == _PX4_SUB_TAKEOFF
             self.t_heartbeat = now
         elif kind == "LOCAL_POSITION_NED":
             e.x, e.y, e.z, e.vx, e.vy, e.vz = m.x, m.y, m.z, m.vx, m.vy, m.vz
@@ -103,7 +106,9 @@ class Px4Tracker:
 
         est = None if self.t_position is None or self.t_attitude is None else \
             max(age(self.t_position), age(self.t_attitude))
-        return Px4Status(age(self.t_heartbeat), est, self.armed, self.offboard, self.airborne)
+        # PX4 reports "in air" from the start of its take-off climb: airborne once it is done
+        return Px4Status(age(self.t_heartbeat), est, self.armed, self.offboard,
+                         self.airborne and not self.taking_off)
 
 
 class Px4Link:
