@@ -49,6 +49,7 @@ nav:
       - Simulator and demo: guide/sim.md
       - Campaigns: guide/campaign.md
       - PX4 SITL: guide/sitl.md
+      - Companion: guide/companion.md
       - Flight logs: guide/log.md
       - Python API: guide/python.md
   - File formats:

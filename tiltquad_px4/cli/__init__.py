@@ -35,6 +35,7 @@ GROUPS = [
     "sitl",
     "demo",
     "log",
+    "companion",
 ]
 
 #: each group's line in ``tiltquad-px4 --help``, as its module registers it (a test compares
