@@ -49,6 +49,7 @@ GROUP_HELP = {
     "sitl": "MAVLink HIL/SITL bridge to PX4 and scripted SITL runs",
     "demo": "generate the PX4 files, run the thesis scenarios, compare with the thesis",
     "log": "flight-log tools (PX4 ULog, MAVLink tlog, MCAP)",
+    "companion": "the companion program: tilt servos over MAVLink, PX4 keeps a level core",
 }
 
 
