@@ -32,7 +32,7 @@ def check_flight(out: Path, maneuver: str) -> dict:
     assert ph["hover_done"] - ph["takeoff_done"] >= 10.0
     assert np.abs(height[hover] - 2.0).max() <= 0.2            # hover 10 s within 0.2 m
     assert f["hover_altitude_error_max_m"] <= 0.2
-    assert height.max() < 2.5 and truth["z"][-1] == 0.0        # landed, on the ground
+    assert height.max() < 2.5 and abs(truth["z"][-1]) < 1e-3   # landed, on its legs
     controls = read_recording(out / "bridge.mcap")["/px4/actuator_controls"]
     assert controls["mode"][-1] == 1 and 129 in set(controls["mode"])   # armed, then disarmed
     assert len(run["ulog"]) == 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -150,7 +151,9 @@ def test_euler_rate_map_matches_finite_differences(aliv3):
 
 
 def test_vehicle_on_ground_stays_at_rest_with_motors_off(aliv3):
-    plant = Plant(aliv3)
+    """A vehicle file without [landing_gear]: the rigid ground (tests/test_landing_gear.py
+    has the legs)."""
+    plant = Plant(dataclasses.replace(aliv3, landing_gear=None))
     plant.step(np.array([1000.0] * 4 + [1500.0] * 4), n=3000)
     assert plant.on_ground
     np.testing.assert_array_equal(plant.position, 0.0)
@@ -159,7 +162,7 @@ def test_vehicle_on_ground_stays_at_rest_with_motors_off(aliv3):
 
 
 def test_take_off_and_land_without_passing_through_ground(aliv3):
-    plant = Plant(aliv3)
+    plant = Plant(dataclasses.replace(aliv3, landing_gear=None))
     full = np.array([2000.0] * 4 + [1500.0] * 4)
     plant.step(full, n=1000)
     assert plant.position[2] < -1.0  # climbed

@@ -7,8 +7,10 @@ NED world frame, FRD body frame. The state integrated by the plant is
 (position and velocity NED; quaternion body->NED; body rates; motor speeds; servo angles;
 the PWM each servo holds inside its dead band). Euler angles are offered at the interface.
 The step is a fixed-step RK4 with the PWM held over the step (zero-order hold), then the
-quaternion is renormalised and ground contact is applied: the ground is z = 0 and the vehicle
-rests on it (level, at rest) whenever it would pass through it.
+quaternion is renormalised and ground contact is applied: with a ``[landing_gear]`` each foot
+in the ground gets a spring-damper normal force and a lateral friction force over the step
+(the vehicle rests level at z = 0 on its compressed legs); without one the ground is rigid at z = 0
+and the vehicle rests on it (level, at rest) whenever it would pass through it.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from numba import config as numba_config
 from numba import get_thread_id, njit, prange
 
+from tiltquad_px4.errors import UserError
 from tiltquad_px4.model.actuators import (
     M_TAU,
     S_RATE,
@@ -35,6 +38,7 @@ from tiltquad_px4.model.rotations import (
     cross3,
     euler_from_quaternion,
     ned_to_body,
+    ned_to_body3,
     quaternion_from_euler,
     quaternion_of,
     quaternion_rate,
@@ -45,9 +49,10 @@ from tiltquad_px4.model.rotations import (
 )
 from tiltquad_px4.model.vehicle import Vehicle
 
-__all__ = ["BatchPlant", "forces_moments", "initial_state", "NSTATE_RIGID", "Plant", "PlantArrays",
-           "R_AX0", "R_LEN", "R_POS", "R_SPIN", "R_TAX0", "R_TAX1", "rhs", "thrust_direction",
-           "thrust_directions", "WS_ROWS"]
+__all__ = ["BatchPlant", "check_landing_gear", "forces_moments", "initial_state", "NSTATE_RIGID",
+           "Plant", "PlantArrays",
+           "R_AX0", "R_LEN", "R_POS", "R_SPIN", "R_TAX0", "R_TAX1", "rhs", "step_mean",
+           "thrust_direction", "thrust_directions", "WS_ROWS"]
 
 if TYPE_CHECKING:  # the trim is computed in linear, which builds on this module
     from tiltquad_px4.model.linear import Trim
@@ -64,8 +69,11 @@ R_TAX0 = 13  # 3: first (outer) tilt axis
 R_TAX1 = 16  # 3: second (inner) tilt axis
 R_LEN = 19
 
-# body row layout: mass, gravity, inertia (9), inverse inertia (9)
+# body row layout: mass, gravity, inertia (9), inverse inertia (9), then the landing gear:
+# number of legs (0: rigid ground), stiffness, damping, friction, lateral damping, the legs'
+# compression at rest (m g / (n k)), feet (3 each)
 B_M, B_G, B_I, B_IINV, B_LEN = 0, 1, 2, 11, 20
+B_NLEG, B_GK, B_GC, B_GMU, B_GCT, B_GREST, B_FEET = 20, 21, 22, 23, 24, 25, 26
 
 NSTATE_RIGID = 13
 
@@ -77,7 +85,14 @@ class PlantArrays:
         self.n_motors = v.n_motors
         self.n_servos = v.n_servos
         self.n_state = NSTATE_RIGID + v.n_motors + 2 * v.n_servos
-        body = np.zeros(B_LEN)
+        gear = v.landing_gear
+        n_legs = 0 if gear is None else len(gear.legs)
+        body = np.zeros(B_FEET + 3 * n_legs)
+        if gear is not None:
+            body[B_NLEG : B_FEET] = (n_legs, gear.stiffness, gear.damping, gear.friction,
+                                     gear.lateral_damping,
+                                     v.mass * v.gravity / (n_legs * gear.stiffness))
+            body[B_FEET:] = np.ravel(gear.legs)
         body[B_M] = v.mass
         body[B_G] = v.gravity
         body[B_I : B_I + 9] = v.inertia.ravel()
@@ -221,6 +236,7 @@ def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: n
         a_tgt[j] = servo_angle_target(x[hb + j], servos[j])
     v0x, v0y, v0z = x[3], x[4], x[5]
     w0x, w0y, w0z = x[10], x[11], x[12]
+    gear = _gear_force(x, body)
     rhs(x, w_cmd, a_tgt, body, rotors, motors, servos, k1)
     h = 0.5 * dt
     for i in range(n):
@@ -241,7 +257,10 @@ def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: n
     for i in range(13, 13 + nm):
         if x[i] < 0.0:
             x[i] = 0.0
-    _ground_contact(x)
+    if body[B_NLEG] == 0.0:
+        _rigid_ground(x)
+    else:
+        _gear_reaction(x, dt, body, gear)
     inv = 1.0 / dt
     acc[0] = (x[3] - v0x) * inv
     acc[1] = (x[4] - v0y) * inv
@@ -252,7 +271,74 @@ def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: n
 
 
 @njit(cache=True, inline='always')
-def _ground_contact(x: np.ndarray) -> None:
+def _gear_reaction(x: np.ndarray, dt: float, body: np.ndarray,
+                   f: tuple[float, float, float, float, float, float]) -> None:
+    """Add the landing gear's reaction ``f`` (:func:`_gear_force` at the start of the step),
+    held over the step of ``dt``: a constant acceleration, integrated exactly in position and
+    velocity, and a constant angular acceleration."""
+    fx, fy, fz, mx, my, mz = f
+    if fz == 0.0:
+        return
+    h = dt / body[B_M]
+    x[0] += 0.5 * dt * fx * h
+    x[1] += 0.5 * dt * fy * h
+    x[2] += 0.5 * dt * fz * h
+    x[3] += fx * h
+    x[4] += fy * h
+    x[5] += fz * h
+    iv = B_IINV
+    x[10] += dt * (body[iv] * mx + body[iv + 1] * my + body[iv + 2] * mz)
+    x[11] += dt * (body[iv + 3] * mx + body[iv + 4] * my + body[iv + 5] * mz)
+    x[12] += dt * (body[iv + 6] * mx + body[iv + 7] * my + body[iv + 8] * mz)
+
+
+@njit(cache=True, inline='always')
+def _gear_force(x: np.ndarray,
+                body: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """Ground reaction on the feet: NED force (fx, fy, fz) and body moment (mx, my, mz).
+
+    A foot at p (body) is ``d = z + (R p)_z - p_z + d_rest`` below the ground (the vehicle
+    rests level at z = 0 with every leg compressed by d_rest = m g / (n k)); its normal force is
+    k d + c d' (>= 0, upward) and its lateral force -c_t v_t, at most ``friction`` times the
+    normal force (Coulomb), with the foot's velocity v + R (Omega x p) (eq. 2.5.15's rigid
+    body seen at the foot).
+    """
+    if body[B_NLEG] == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    k, c, mu, ct = body[B_GK], body[B_GC], body[B_GMU], body[B_GCT]
+    fx = fy = fz = mx = my = mz = 0.0
+    for i in range(int(body[B_NLEG])):
+        o = B_FEET + 3 * i
+        px, py, pz = body[o], body[o + 1], body[o + 2]
+        wx, wy, wz = body_to_ned(qw, qx, qy, qz, px, py, pz)
+        d = x[2] + wz - pz + body[B_GREST]
+        if d <= 0.0:
+            continue
+        ox, oy, oz = cross3(x[10], x[11], x[12], px, py, pz)
+        ux, uy, uz = body_to_ned(qw, qx, qy, qz, ox, oy, oz)
+        normal = k * d + c * (x[5] + uz)
+        if normal <= 0.0:
+            continue
+        tx = -ct * (x[3] + ux)
+        ty = -ct * (x[4] + uy)
+        lateral = math.sqrt(tx * tx + ty * ty)
+        if lateral > mu * normal:
+            tx *= mu * normal / lateral
+            ty *= mu * normal / lateral
+        fx += tx
+        fy += ty
+        fz -= normal
+        bx, by, bz = ned_to_body3(qw, qx, qy, qz, tx, ty, -normal)
+        cx, cy, cz = cross3(px, py, pz, bx, by, bz)
+        mx += cx
+        my += cy
+        mz += cz
+    return fx, fy, fz, mx, my, mz
+
+
+@njit(cache=True, inline='always')
+def _rigid_ground(x: np.ndarray) -> None:
     """Ground at z = 0 (NED): a vehicle that would pass through it rests on it, level, at
     rest, keeping its heading; one moving up (taking off) is left free."""
     if x[2] < 0.0:
@@ -272,6 +358,33 @@ def _step_n(x: np.ndarray, pwm: np.ndarray, dt: float, nsteps: int, body: np.nda
             ws: np.ndarray) -> None:
     for _ in range(nsteps):
         _step(x, pwm, dt, body, rotors, motors, servos, acc, ws)
+
+
+@njit(cache=True)
+def step_mean(x: np.ndarray, pwm: np.ndarray, dt: float, nsteps: int, body: np.ndarray,
+              rotors: np.ndarray, motors: np.ndarray, servos: np.ndarray, acc: np.ndarray,
+              ws: np.ndarray, mean: np.ndarray) -> None:
+    """``nsteps`` plant steps; ``mean`` receives the means over them of the specific force
+    R^T (a - g) in body axes (eq. 2.6.1, one term per step, 3), of the body rates (3) and the
+    angular acceleration (the rate change over the steps divided by their duration, 3)."""
+    for i in range(9):
+        mean[i] = 0.0
+    p0, q0, r0 = x[10], x[11], x[12]
+    for _ in range(nsteps):
+        _step(x, pwm, dt, body, rotors, motors, servos, acc, ws)
+        fx, fy, fz = ned_to_body3(x[6], x[7], x[8], x[9], acc[0], acc[1], acc[2] - body[B_G])
+        mean[0] += fx
+        mean[1] += fy
+        mean[2] += fz
+        mean[3] += x[10]
+        mean[4] += x[11]
+        mean[5] += x[12]
+    for i in range(6):
+        mean[i] /= nsteps
+    t = 1.0 / (nsteps * dt)
+    mean[6] = (x[10] - p0) * t
+    mean[7] = (x[11] - q0) * t
+    mean[8] = (x[12] - r0) * t
 
 
 @njit(cache=True, parallel=True)
@@ -339,6 +452,37 @@ def initial_state(
     return x
 
 
+def check_landing_gear(vehicle: Vehicle, dt: float) -> None:
+    """Refuse a landing gear too stiff, too damped or too little damped for the step ``dt``.
+
+    The gear's reaction is evaluated at the start of each step and held over it (explicit):
+    accurate and stable while the vertical mode's omega dt = sqrt(n k / m) dt <= 0.2, its
+    damping n c dt / m <= 0.5 and its damping ratio zeta >= omega dt (ALIV3's gear: 0.056,
+    0.11 and zeta = 0.99 with dt = 1 ms).
+
+    Raises
+    ------
+    UserError
+        Naming the vehicle and the key to change.
+    """
+    gear = vehicle.landing_gear
+    if gear is None:
+        return
+    n = len(gear.legs)
+    omega_dt = math.sqrt(n * gear.stiffness / vehicle.mass) * dt
+    damp_dt = n * max(gear.damping, gear.lateral_damping) * dt / vehicle.mass
+    if omega_dt > 0.2 or damp_dt > 0.5:
+        raise UserError(
+            f"{vehicle.name}: landing_gear: too stiff or damped for a {dt * 1e3:g} ms plant "
+            f"step (sqrt(n k / m) dt = {omega_dt:.3g} must be <= 0.2, n c dt / m = "
+            f"{damp_dt:.3g} <= 0.5): lower stiffness / damping / lateral_damping")
+    zeta = n * gear.damping / (2.0 * math.sqrt(n * gear.stiffness * vehicle.mass))
+    if zeta < omega_dt:
+        raise UserError(
+            f"{vehicle.name}: landing_gear.damping: damping ratio {zeta:.3g} is below "
+            f"{omega_dt:.3g} (sqrt(n k / m) dt): the legs would ring; raise the damping")
+
+
 class Plant:
     """One vehicle: actuators + rigid body + ground, stepped at a fixed ``dt`` with RK4.
 
@@ -353,6 +497,7 @@ class Plant:
     def __init__(self, vehicle: Vehicle, dt: float = 0.001):
         if not dt > 0:
             raise ValueError("dt must be > 0")
+        check_landing_gear(vehicle, dt)
         self.vehicle = vehicle
         self.arrays = PlantArrays(vehicle)
         self.dt = float(dt)
@@ -467,6 +612,7 @@ class BatchPlant:
     """
 
     def __init__(self, vehicle: Vehicle, n: int, dt: float = 0.001):
+        check_landing_gear(vehicle, dt)
         self.vehicle = vehicle
         self.arrays = PlantArrays(vehicle)
         self.dt = float(dt)

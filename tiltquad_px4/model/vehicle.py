@@ -19,7 +19,8 @@ import numpy as np
 
 from tiltquad_px4.errors import UserError
 
-__all__ = ["Accelerometer", "Barometer", "builtin_vehicles", "Gps", "Gyroscope", "load_vehicle",
+__all__ = ["Accelerometer", "Barometer", "builtin_vehicles", "Gps", "Gyroscope", "LandingGear",
+           "load_vehicle",
            "Magnetometer", "Motor", "parse_vehicle", "Propeller", "Rotor", "Sensors", "Servo",
            "SPINS", "Tilt", "TILT_MODELS", "Vec3", "Vehicle", "vehicle_to_dict", "vehicle_to_toml"]
 
@@ -181,6 +182,22 @@ class Sensors:
 
 
 @dataclass(frozen=True)
+class LandingGear:
+    """Compliant legs: a spring-damper along the world vertical at each foot, viscous lateral
+    friction capped by Coulomb's law (section 2.5's rigid body resting on its feet).
+
+    The vehicle rests level at z = 0 on legs compressed by the static deflection
+    m g / (n_legs stiffness); its feet first touch the ground that much higher.
+    """
+
+    legs: tuple[Vec3, ...]  #: m, FRD from the CG: the feet
+    stiffness: float  #: N/m, per leg
+    damping: float  #: N s/m, per leg
+    friction: float  #: Coulomb coefficient: lateral force <= friction * normal force
+    lateral_damping: float  #: N s/m, per leg: the viscous lateral force below that cap
+
+
+@dataclass(frozen=True)
 class Vehicle:
     """A complete, validated vehicle description."""
 
@@ -192,6 +209,7 @@ class Vehicle:
     rotors: tuple[Rotor, ...]
     servos: tuple[Servo, ...]
     sensors: Sensors
+    landing_gear: LandingGear | None = None  #: None: a rigid ground
 
     @property
     def inertia(self) -> np.ndarray:
@@ -476,12 +494,14 @@ def parse_vehicle(data: dict[str, Any], source: str) -> Vehicle:
         servos = _named_tables(r, "servos", _read_servo)
     rotors = _read_rotors(r, propellers, motors, servos)
     sensors = _read_sensors(r)
+    gear = _read_landing_gear(r.table_at("landing_gear")) if "landing_gear" in data else None
     b = sensors.barometer
     if b.range_min >= b.range_max:
         r.fail("sensors.barometer.range_max", "barometer range is empty")
     r.done()
     return Vehicle(name=name, description=description, mass=mass, inertia_matrix=inertia,
-                   gravity=gravity, rotors=rotors, servos=tuple(servos.values()), sensors=sensors)
+                   gravity=gravity, rotors=rotors, servos=tuple(servos.values()), sensors=sensors,
+                   landing_gear=gear)
 
 
 def _named_tables(r: _Reader, key: str, read: Any) -> dict[str, Any]:
@@ -539,6 +559,28 @@ def _read_sensors(r: _Reader) -> Sensors:
                 if x < 0 or (strictly and x <= 0):
                     r.fail(f"sensors.{sec}.{f.name}", f"must be {'>' if strictly else '>='} 0")
     return sensors
+
+
+def _read_landing_gear(r: _Reader) -> LandingGear:
+    """The [landing_gear] table: at least three feet, not all on one line; a stiff spring,
+    the rest >= 0."""
+    raw = r.raw("legs")
+    key = r.key("legs")
+    if not isinstance(raw, list) or len(raw) < 3:
+        r.fail(key, f"must be a list of at least 3 feet [x, y, z], got {_tname(raw)}")
+    legs = []
+    for i, leg in enumerate(raw):
+        lr = _Reader(r.source, "", {f"{key}[{i}]": leg})
+        legs.append(lr.vector(f"{key}[{i}]"))
+    xy = np.array(legs)[:, :2]
+    if np.linalg.matrix_rank(xy - xy.mean(axis=0), tol=1e-6) < 2:
+        r.fail(key, "the feet must not all lie on one line (seen from above)")
+    gear = LandingGear(legs=tuple(legs), stiffness=r.number("stiffness", positive=True),
+                       damping=r.number("damping", nonneg=True),
+                       friction=r.number("friction", nonneg=True),
+                       lateral_damping=r.number("lateral_damping", nonneg=True))
+    r.done()
+    return gear
 
 
 def builtin_vehicles() -> list[str]:
@@ -626,6 +668,10 @@ def vehicle_to_dict(v: Vehicle) -> dict[str, Any]:
         for r in v.rotors
     ]
     doc["sensors"] = {k: plain(s, skip=()) for k, s in vars(v.sensors).items()}
+    if v.landing_gear is not None:
+        g = plain(v.landing_gear, skip=())
+        g["legs"] = [list(leg) for leg in v.landing_gear.legs]
+        doc["landing_gear"] = g
     return doc
 
 
