@@ -4,7 +4,8 @@ The readings come from the project's sensor models (:mod:`tiltquad_px4.model.sen
 section 2.6) evaluated on the plant's truth; this module only schedules them at their rates and
 puts them in PX4's units and frames (PX4's SimulatorMavlink.cpp):
 
-- IMU (accel + gyro groups) in every HIL_SENSOR, i.e. at the sensor rate (250 Hz default);
+- IMU (accel + gyro groups) in every HIL_SENSOR, i.e. at the sensor rate (250 Hz default),
+  averaged over the period's plant steps, the accelerometer within PX4's +-16 g;
 - magnetometer and barometer groups when their own period is due (whole groups, as PX4
   tests ``(fields_updated & G) == G``); pressure in hPa, pressure altitude in m, temperature;
 - HIL_GPS at the GPS rate, through the model's delay line; fix 3D after ``gps_fix_delay_s``;
@@ -27,7 +28,11 @@ from sitl_bridge.link import (
 from tiltquad_px4.model.rotations import ned_to_body
 from tiltquad_px4.model.sensors import SensorSuite, altitude_from_pressure, ned_to_geodetic
 
-__all__ = ["GPS_UTC_START_US", "Schedule", "SensorFeed", "SensorSample"]
+__all__ = ["GPS_UTC_START_US", "PX4_ACCEL_RANGE", "Schedule", "SensorFeed", "SensorSample"]
+
+#: m/s^2: PX4's accelerometer range, +-16 g: its IMU drivers configure it (MPU6000.hpp,
+#: AFS_SEL_16G) and SimulatorMavlink.cpp declares it for HIL_SENSOR (ACCEL_FIFO_RANGE)
+PX4_ACCEL_RANGE = 16.0 * 9.80665
 
 #: UTC time of simulated time zero in HIL_GPS (PX4 stores it as time_utc_usec): 2026-01-01
 GPS_UTC_START_US = 1_767_225_600_000_000
@@ -93,6 +98,10 @@ class SensorFeed:
             vehicle, rng, home_altitude=home.altitude_m,
             home_lat_lon=(home.latitude_deg, home.longitude_deg),
             gps_correlation_time=gps_correlation_time_s)
+        # PX4 runs the accelerometer at +-16 g whatever the vehicle file's setting: a touch-down
+        # beyond +-2 g must reach PX4's integration whole
+        acc = self.suite.accelerometer
+        acc.range = max(acc.range, PX4_ACCEL_RANGE)
         if not noise:
             for s in (self.suite.accelerometer, self.suite.gyroscope,
                       self.suite.magnetometer, self.suite.barometer):
@@ -121,10 +130,12 @@ class SensorFeed:
         self.state_schedule = Schedule(max(interval_us, 0.0), now_us)
 
     def sample(self, plant, t_us: int) -> SensorSample:
-        """Readings due at ``t_us`` from the plant's current truth."""
+        """Readings due at ``t_us`` from the plant's current truth; the IMU's from its mean
+        over the sensor period where the plant keeps one (:mod:`sitl_bridge.imu_period`)."""
         su = self.suite
-        accel = su.accelerometer.measure(plant)
-        gyro = su.gyroscope.measure(plant)
+        imu = getattr(plant, "period_imu", plant)
+        accel = su.accelerometer.measure(imu)
+        gyro = su.gyroscope.measure(imu)
         fields = ACCEL_FIELDS | GYRO_FIELDS
         mag = pressure = temperature = gps = None
         if self.mag_schedule.due(t_us):

@@ -78,9 +78,9 @@ class SessionSummary:
 
 
 def _default_plant(vehicle, dt: float):
-    from tiltquad_px4.model.dynamics import Plant
+    from sitl_bridge.imu_period import PeriodImuPlant
 
-    return Plant(vehicle, dt=dt)
+    return PeriodImuPlant(vehicle, dt=dt)
 
 
 class Bridge:
