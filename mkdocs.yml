@@ -55,6 +55,7 @@ nav:
       - Scenario TOML: formats/scenario.md
       - metrics.json: formats/metrics.md
       - Recording channels: formats/recording.md
+      - Motion-capture stream: formats/mocap.md
   - Architecture: architecture.md
   - Validation: validation.md
   - Performance: performance.md

@@ -20,7 +20,9 @@ _OPTIONS = {"host": "--host", "port": "--port", "instance": "--instance",
            "stall_timeout_s": "--stall-timeout", "stall_action": "--stall-action",
            "on_disconnect": "--on-disconnect", "duration_s": "--duration", "seed": "--seed",
            "gps_rate_hz": "--gps-rate", "gps_correlation_time_s": "--gps-correlation-time",
-           "bad_controls": "--bad-controls", "record_every": "--record-every"}
+           "bad_controls": "--bad-controls", "record_every": "--record-every",
+           "mocap_port": "--mocap-port", "mocap_noise_m": "--mocap-noise",
+           "mocap_latency_s": "--mocap-latency"}
 
 
 def check_number(option: str, value: float | None, *, above: float | None = None,
@@ -147,6 +149,12 @@ class BridgeConfig:
         MCAP recording path (None: no recording).
     record_every : int
         Record the state/sensor channels every n-th step (PX4 replies are all recorded).
+    gps : bool
+        False: no HIL_GPS (``--no-gps``, flights on motion capture).
+    mocap_port : int or None
+        Send the simulated motion-capture pose stream to UDP 127.0.0.1:port (None: off).
+    mocap_noise_m, mocap_latency_s : float
+        Its position noise (m, 1 sigma; attitude noise / 1 m in rad) and latency (s).
     """
 
     host: str = "127.0.0.1"
@@ -174,6 +182,10 @@ class BridgeConfig:
     bad_controls: str = "clamp"
     record_path: str | None = None
     record_every: int = 1
+    gps: bool = True
+    mocap_port: int | None = None
+    mocap_noise_m: float = 0.002
+    mocap_latency_s: float = 0.01
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -229,6 +241,22 @@ class BridgeConfig:
             bad("record_every", "must be >= 1")
         if not self.gps_correlation_time_s >= 0:
             bad("gps_correlation_time_s", "must be >= 0 (0: white noise)")
+        if self.mocap_port is not None and not 1 <= self.mocap_port <= 65535:
+            bad("mocap_port", f"{self.mocap_port} is not a UDP port (1..65535)")
+        for name in ("mocap_noise_m", "mocap_latency_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                bad(name, f"{getattr(self, name)} is not a finite number >= 0")
+
+    def mocap_stream(self):
+        """The simulated motion-capture stream of ``--mocap-port`` (None: off)."""
+        if self.mocap_port is None:
+            return None
+        import numpy as np
+
+        from sitl_bridge.mocap_stream import MocapStream
+
+        return MocapStream(self.mocap_port, np.random.default_rng([self.seed, 1]),
+                           noise_m=self.mocap_noise_m, latency_s=self.mocap_latency_s)
 
     @property
     def sensor_period_s(self) -> float:

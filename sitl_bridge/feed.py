@@ -88,12 +88,17 @@ class SensorFeed:
         Simulated time before the receiver reports a 3D fix (before it: no fix).
     gps_correlation_time_s : float
         Correlation time of the GPS position error (0: white noise).
+    gps : bool
+        False: no HIL_GPS at all (flights on motion capture).
+    mocap : MocapStream or None
+        The simulated motion-capture stream, fed each period (:mod:`sitl_bridge.mocap_stream`).
     """
 
     def __init__(self, vehicle, home, rng: np.random.Generator, *, noise: bool = True,
                  gps_rate_hz: float | None = None, gps_fix_delay_s: float = 0.5,
-                 gps_correlation_time_s: float = 0.0) -> None:
+                 gps_correlation_time_s: float = 0.0, gps: bool = True, mocap=None) -> None:
         self.home = home
+        self.mocap = mocap
         self.suite = SensorSuite.from_vehicle(
             vehicle, rng, home_altitude=home.altitude_m,
             home_lat_lon=(home.latitude_deg, home.longitude_deg),
@@ -111,7 +116,7 @@ class SensorFeed:
         s = vehicle.sensors
         self.mag_schedule = Schedule(1e6 / s.magnetometer.rate)
         self.baro_schedule = Schedule(1e6 / s.barometer.rate)
-        self.gps_schedule = Schedule(1e6 / (gps_rate_hz or s.gps.rate))
+        self.gps_schedule = Schedule(1e6 / (gps_rate_hz or s.gps.rate) if gps else 0.0)
         self.state_schedule = Schedule(0.0)          # off until PX4 asks (SET_MESSAGE_INTERVAL)
         self.gps_fix_delay_us = gps_fix_delay_s * 1e6
         noise_h = float(np.hypot(*np.asarray(s.gps.position_noise, float)[:2]))
@@ -148,6 +153,8 @@ class SensorFeed:
             fields |= BARO_FIELDS
         if self.gps_schedule.due(t_us):
             gps = su.gps.measure(plant)
+        if self.mocap is not None:
+            self.mocap.update(t_us, plant)
         return SensorSample(t_us, accel, gyro, mag, pressure, temperature, gps, fields)
 
     def encode(self, link: MavlinkLink, plant, s: SensorSample) -> bytes:

@@ -174,8 +174,10 @@ class PymavlinkClient:
         elif kind == "EXTENDED_SYS_STATE":
             s.landed_state = m.landed_state
         elif kind == "SYS_STATUS":
+            gps = self._mavutil.mavlink.MAV_SYS_STATUS_SENSOR_GPS
+            # a GPS only where PX4 has one (--no-gps flights on motion capture have none)
             need = (self._mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
-                    | self._mavutil.mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+                    | (gps & m.onboard_control_sensors_present))
             s.healthy = (m.onboard_control_sensors_health & need) == need
         elif kind == "HOME_POSITION":
             s.home = True

@@ -79,6 +79,10 @@ class RunOptions:
     keep_workdir: bool = False
     live_port: int | None = None    #: the bridge's --live server (None: none)
     report: bool = True
+    gps: bool = True                #: False: --no-gps
+    mocap_port: int | None = None   #: the bridge's --mocap-port (None: no motion capture)
+    mocap_noise_m: float = 0.002
+    mocap_latency_s: float = 0.01
 
     def __post_init__(self) -> None:
         check_number("--timeout", self.timeout_s, above=0)
@@ -93,7 +97,17 @@ class RunOptions:
             instance=self.instance, seed=self.seed, sensor_rate_hz=self.sensor_rate_hz,
             plant_dt=self.plant_dt, speed=self.speed, stall_timeout_s=self.stall_timeout_s,
             gps_correlation_time_s=self.gps_correlation_time_s,
-            home=Home() if self.home is None else Home.parse(self.home))
+            home=Home() if self.home is None else Home.parse(self.home), gps=self.gps,
+            mocap_port=self.mocap_port, mocap_noise_m=self.mocap_noise_m,
+            mocap_latency_s=self.mocap_latency_s)
+
+    def mocap_words(self) -> list[str]:
+        """The ``--no-gps`` / ``--mocap-*`` words of these options (run and bridge alike)."""
+        words = [] if self.gps else ["--no-gps"]
+        if self.mocap_port is not None:
+            words += ["--mocap-port", str(self.mocap_port), "--mocap-noise",
+                      repr(self.mocap_noise_m), "--mocap-latency", repr(self.mocap_latency_s)]
+        return words
 
     def argv(self) -> list[str]:
         """The ``sitl run`` words that give these options (the run in a namespace)."""
@@ -109,6 +123,7 @@ class RunOptions:
                 words += [option, value]
         for m in self.mixers:
             words += ["--mixer", m]
+        words += self.mocap_words()
         if self.live_port is not None:
             words += ["--live", "--live-port", str(self.live_port)]
         for flag, on in (("--legacy", self.legacy), ("--no-netns", not self.netns),
@@ -338,6 +353,7 @@ class _Run:
                "--speed", repr(opts.speed), "--record", str(self.out / MCAP_NAME),
                "--summary", str(work / "bridge.json"), "--ready-file", str(ready),
                "--accept-timeout", repr(max(1.0, min(60.0, self.left())))]
+        cmd += opts.mocap_words()
         for option, value in (("--home", opts.home), ("--channel-map", opts.channel_map),
                               ("--airframe", str(self.airframe.path))):
             if value is not None:

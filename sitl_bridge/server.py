@@ -235,7 +235,8 @@ class Session:
         bridge.plant = self.plant
         self.feed = SensorFeed(v, cfg.home, np.random.default_rng(cfg.seed), noise=cfg.noise,
                                gps_rate_hz=cfg.gps_rate_hz, gps_fix_delay_s=cfg.gps_fix_delay_s,
-                               gps_correlation_time_s=cfg.gps_correlation_time_s)
+                               gps_correlation_time_s=cfg.gps_correlation_time_s, gps=cfg.gps,
+                               mocap=cfg.mocap_stream())
         self.actuators = ActuatorCommands(v, bridge.output_map, cfg.bad_controls)
         self.policy = LockstepPolicy(cfg.reply_period_us)
         self.pwm = self.actuators.disarmed_pwm.copy()

@@ -80,7 +80,9 @@ COMMON_SITL = {"--vehicle": VEH, "--instance": Num(0, 9, True), "--seed": Num(0,
                "--home": TEXT, "--speed": Num(0), "--gps-correlation-time": Num(0),
                "--rate": Num(1, 1e4), "--plant-dt": Num(1e-6, 0.1), "--stall-timeout": Num(1e-3),
                "--channel-map": TEXT, "--legacy": FLAG, "--live": FLAG,
-               "--live-port": Num(0, 65535, True)}
+               "--live-port": Num(0, 65535, True), "--no-gps": FLAG,
+               "--mocap-port": Num(1, 65535, True), "--mocap-noise": Num(0, 1),
+               "--mocap-latency": Num(0, 1)}
 
 COMMANDS: dict[tuple[str, ...], Command] = {
     ("model", "show"): Command(("model", "show"), {"--vehicle": VEH, "--toml": FLAG}),
@@ -98,7 +100,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
     ("mixer", "generate"): Command(
         ("mixer", "generate", "--out", "{out}"),
         {"--vehicle": VEH, "--out": OUT, "--px4": CHOICE, "--layout": CHOICE,
-         "--mixer-name": TEXT, "--lateral-forces": FLAG}),
+         "--mixer-name": TEXT, "--lateral-forces": FLAG, "--mocap": FLAG}),
     ("control", "design"): Command(
         ("control", "design"),
         {"--vehicle": VEH, "--weights": CHOICE, "--rate": Num(1, 1e4), "--ideal": FLAG,

@@ -111,6 +111,9 @@ def _add_generate(msub: Any) -> None:
                    help="legacy mixer base name, NAME.main.mix (default tilt_quad)")
     p.add_argument("--lateral-forces", action="store_true",
                    help="also hold the tilts' lateral forces Fx, Fy at zero in the allocation")
+    p.add_argument("--mocap", action="store_true",
+                   help="EKF2 on motion capture (external vision position, height and yaw; "
+                        "GPS and magnetometer off)")
     p.set_defaults(func=cmd_generate)
 
 
@@ -298,7 +301,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_generate(args: argparse.Namespace) -> int:
     paths = generate(args.vehicle, args.out, px4=args.px4, layout=args.layout,
-                     mixer_name=args.mixer_name, lateral=args.lateral_forces)
+                     mixer_name=args.mixer_name, lateral=args.lateral_forces,
+                     mocap=args.mocap)
     for p in paths:
         print(p)
     return 0

@@ -48,6 +48,15 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gps-correlation-time", type=number(0), default=30.0, metavar="S",
                    help="correlation time of the simulated GPS position error in s (default "
                         "30, as jMAVSim; 0 = white noise)")
+    p.add_argument("--no-gps", action="store_true",
+                   help="send no HIL_GPS (flights on motion capture)")
+    p.add_argument("--mocap-port", type=number(1, 65535, integer=True), default=None,
+                   metavar="PORT", help="send the simulated motion-capture pose stream to UDP "
+                                        "127.0.0.1:PORT (docs/formats/mocap.md)")
+    p.add_argument("--mocap-noise", type=number(0, 1), default=0.002, metavar="M",
+                   help="its position noise, m 1 sigma (default 0.002)")
+    p.add_argument("--mocap-latency", type=number(0, 1), default=0.01, metavar="S",
+                   help="its latency, s (default 0.01)")
     p.add_argument("--rate", type=number(1, 1e4), default=250.0,
                    help="HIL_SENSOR (IMU) rate in Hz (default 250, what PX4 expects)")
     p.add_argument("--plant-dt", type=number(1e-6, 0.1), default=0.001,
@@ -213,7 +222,9 @@ def _bridge_config(args):
         duration_s=args.duration, seed=args.seed, noise=not args.no_noise,
         gps_rate_hz=args.gps_rate, home=Home.parse(args.home) if args.home else Home(),
         gps_correlation_time_s=args.gps_correlation_time,
-        bad_controls=args.bad_controls, record_path=record, record_every=args.record_every)
+        bad_controls=args.bad_controls, record_path=record, record_every=args.record_every,
+        gps=not args.no_gps, mocap_port=args.mocap_port, mocap_noise_m=args.mocap_noise,
+        mocap_latency_s=args.mocap_latency)
 
 
 def cmd_bridge(args) -> int:
@@ -296,7 +307,8 @@ def _run_options(args):
         plant_dt=args.plant_dt, stall_timeout_s=args.stall_timeout,
         channel_map=args.channel_map, legacy=args.legacy, netns=not args.no_netns,
         timeout_s=args.timeout, keep_workdir=args.keep_workdir, report=not args.no_report,
-        live_port=live_port(args))
+        live_port=live_port(args), gps=not args.no_gps, mocap_port=args.mocap_port,
+        mocap_noise_m=args.mocap_noise, mocap_latency_s=args.mocap_latency)
 
 
 def cmd_run(args) -> int:

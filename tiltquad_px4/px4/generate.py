@@ -747,13 +747,15 @@ def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) 
 
 
 def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "main4+aux4",
-             mixer_name: str = "tilt_quad", lateral: bool = False) -> list[Path]:
+             mixer_name: str = "tilt_quad", lateral: bool = False,
+             mocap: bool = False) -> list[Path]:
     """Write the PX4 files for vehicle ``spec`` under ``out_dir``; return the paths written.
 
     Layout of ``out_dir``: ``mixers/`` (legacy mixers), ``airframes/legacy/init.d/airframes``
     and ``airframes/legacy/init.d-posix/airframes`` (legacy airframes),
     ``airframes/init.d/airframes``, ``airframes/init.d-posix/airframes`` and
-    ``airframes/<vehicle>.params`` (modern). Files of other targets are left alone.
+    ``airframes/<vehicle>.params`` (modern). Files of other targets are left alone. With
+    ``mocap`` every airframe and ``.params`` also gets EKF2's motion-capture settings.
 
     Raises
     ------
@@ -780,6 +782,10 @@ def generate(spec: str, out_dir: str | Path, px4: str = "both", layout: str = "m
     if px4 in ("modern", "both"):
         cmd = f"tiltquad-px4 mixer generate --vehicle {spec} --out DIR --px4 modern" + opts
         files.update(_modern_files(v, src, a, out, cmd))
+    if mocap:                           # EKF2 on motion capture (tiltquad_px4.px4.mocap)
+        from tiltquad_px4.px4.mocap import apply_mocap
+
+        apply_mocap(files)
     for path, text in files.items():
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
