@@ -250,3 +250,15 @@ def test_bad_mocap_options_are_user_errors():
         BridgeConfig(mocap_port=70000)
     with pytest.raises(UserError, match="--mocap-noise"):
         BridgeConfig(mocap_noise_m=-1.0)
+
+
+def test_global_origin_is_what_px4s_set_gps_global_origin_handler_reads():
+    """mavlink_receiver.cpp: latitude/longitude in 1e-7 deg, altitude in mm, for its system."""
+    from tiltquad_px4.companion.mocap import global_origin_fields
+
+    mav = mavlink2.MAVLink(None, srcSystem=5, srcComponent=197)
+    m = mav.decode(bytearray(mav.set_gps_global_origin_encode(
+        **global_origin_fields(38.737, -9.139, 100.0, 5)).pack(mav)))
+    assert m.get_type() == "SET_GPS_GLOBAL_ORIGIN" and m.target_system == 5
+    assert (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3) == pytest.approx(
+        (38.737, -9.139, 100.0), abs=1e-7)

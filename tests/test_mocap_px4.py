@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.test_landing_gear import px4_build
-from tiltquad_px4.companion.mocap import MocapForwarder, UdpPoseSource
+from tiltquad_px4.companion.mocap import MocapForwarder, UdpPoseSource, global_origin_fields
 from tiltquad_px4.px4.generate import generate
 from tiltquad_px4.px4.mocap import MOCAP_PARAMS
 
@@ -67,14 +67,23 @@ def test_mocap_parameter_names_and_values_exist_in_px4s_source():
 
 
 def _odometry_sender(instance: int):
+    """ODOMETRY to PX4 SITL's onboard payload link (UDP 14280 + instance, px4-rc.mavlink),
+    with the home's SET_GPS_GLOBAL_ORIGIN before every 100th (PX4 starts its links late)."""
     from pymavlink.dialects.v20 import common as mavlink2
+
+    from sitl_bridge.config import Home
 
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     mav = mavlink2.MAVLink(None, srcSystem=instance + 1, srcComponent=197)
-    # PX4 SITL's onboard payload link listens on 14280 + instance (px4-rc.mavlink)
     target = ("127.0.0.1", 14280 + instance)
+    origin = mav.set_gps_global_origin_encode(**global_origin_fields(*Home().as_tuple(),
+                                                                      instance + 1))
+    sent = [0]
 
     def send(fields: dict) -> None:
+        if sent[0] % 100 == 0:
+            sock.sendto(origin.pack(mav), target)
+        sent[0] += 1
         sock.sendto(mav.odometry_encode(**fields).pack(mav), target)
 
     return sock, send
@@ -87,7 +96,7 @@ def test_real_px4_hovers_on_motion_capture_without_gps(tmp_path):
     airframe = tmp_path / "gen" / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3"
     src = UdpPoseSource("127.0.0.1", 0)
     sock, send = _odometry_sender(instance)
-    fwd = MocapForwarder(src, send, rate_limit_hz=50.0)
+    fwd = MocapForwarder(src, send, rate_limit_hz=0.0)        # every pose: 100 Hz simulated
     fwd.start()
     out = tmp_path / "mocap"
     try:
@@ -107,12 +116,15 @@ def test_real_px4_hovers_on_motion_capture_without_gps(tmp_path):
     assert flight["landed"]
     error = hover_truth_error(out, flight["phases"])
     assert error["seconds"] >= 9.0 and error["max_m"] <= 0.1, error
+    assert error["estimate_max_m"] <= 0.05, error       # EKF2 on the poses, not dead reckoning
 
 
 def hover_truth_error(out: Path, phases: dict) -> dict:
     """The plant's worst distance from the 2 m hover point (its mean horizontal position)
-    from 1 s after the take-off until the hover's end."""
+    from 1 s after the take-off until the hover's end, and PX4's worst position-estimate
+    error (vehicle_local_position against the truth) then."""
     import numpy as np
+    from pyulog import ULog
 
     from tiltquad_px4.recording import read_recording
 
@@ -121,4 +133,9 @@ def hover_truth_error(out: Path, phases: dict) -> dict:
     k = (t > phases["takeoff_done"] + 1.0) & (t < phases["hover_done"])
     x, y, z = truth["x"][k], truth["y"][k], truth["z"][k]
     d = np.sqrt((x - x.mean()) ** 2 + (y - y.mean()) ** 2 + (z + 2.0) ** 2)
-    return {"max_m": float(d.max()), "seconds": float(t[k][-1] - t[k][0])}
+    lp = ULog(str(next(out.glob("*.ulg")))).get_dataset("vehicle_local_position").data
+    te = lp["timestamp"] / 1e6
+    m = (te > t[k][0]) & (te < t[k][-1])
+    est = np.stack([lp[a][m] - np.interp(te[m], t, truth[a]) for a in ("x", "y", "z")])
+    return {"max_m": float(d.max()), "seconds": float(t[k][-1] - t[k][0]),
+            "estimate_max_m": float(np.linalg.norm(est, axis=0).max())}

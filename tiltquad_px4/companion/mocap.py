@@ -29,8 +29,9 @@ from tiltquad_px4.errors import UserError
 
 __all__ = ["decode_pose", "encode_pose", "ForwarderCounters", "MAV_ESTIMATOR_TYPE_MOCAP",
            "MAV_ESTIMATOR_TYPE_VISION", "MAV_FRAME_BODY_FRD", "MAV_FRAME_LOCAL_NED",
-           "MotionCaptureSource", "MocapForwarder", "odometry_fields", "open_pose_source",
-           "Pose", "POSE_FORMAT", "PoseSource", "QualisysSource", "UdpPoseSource", "zup_to_ned"]
+           "global_origin_fields", "MotionCaptureSource", "MocapForwarder", "odometry_fields",
+           "open_pose_source", "Pose", "POSE_FORMAT", "PoseSource", "QualisysSource",
+           "UdpPoseSource", "zup_to_ned"]
 
 #: the UDP pose datagram (docs/formats/mocap.md): magic, version, flags, time, NED position,
 #: quaternion body->NED (w, x, y, z), position and attitude variances; little-endian, 96 bytes
@@ -315,6 +316,16 @@ def odometry_fields(pose: Pose, time_usec: int, reset_counter: int = 0) -> dict:
                 vx=nan, vy=nan, vz=nan, rollspeed=nan, pitchspeed=nan, yawspeed=nan,
                 pose_covariance=cov, velocity_covariance=vel_cov, reset_counter=reset_counter,
                 estimator_type=MAV_ESTIMATOR_TYPE_VISION, quality=100)
+
+
+def global_origin_fields(latitude_deg: float, longitude_deg: float, altitude_m: float,
+                         target_system: int) -> dict:
+    """Keyword arguments of pymavlink's ``mav.set_gps_global_origin_send``: the geodetic
+    origin of the motion-capture frame, which EKF2 takes without GPS (EKF2.cpp,
+    VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN) so that PX4 has a global position, a home and its
+    auto modes (take-off, land) indoors."""
+    return dict(target_system=int(target_system), latitude=int(round(latitude_deg * 1e7)),
+                longitude=int(round(longitude_deg * 1e7)), altitude=int(round(altitude_m * 1e3)))
 
 
 @dataclass
