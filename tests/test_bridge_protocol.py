@@ -194,7 +194,7 @@ def test_garbage_and_other_systems_are_ignored_and_counted(aliv3):
     assert s.end_reason == "duration reached"
     assert s.link["bad_data"] >= 1 and s.link["other_system"] == 1
     assert s.controls["messages"] == 0                 # the other system's controls unused
-    assert max(s.final_position[2], 0.0) == 0.0
+    assert max(s.final_position[2], 0.0) < 1e-9          # at rest on its legs, z = 0
 
 
 @pytest.mark.parametrize("policy", ["clamp", "reject"])

@@ -68,7 +68,10 @@ def test_mocap_parameter_names_and_values_exist_in_px4s_source():
 
 def _odometry_sender(instance: int):
     """ODOMETRY to PX4 SITL's onboard payload link (UDP 14280 + instance, px4-rc.mavlink),
-    with the home's SET_GPS_GLOBAL_ORIGIN before every 100th (PX4 starts its links late)."""
+    with the home's SET_GPS_GLOBAL_ORIGIN before every 100th from the 500th on: EKF2 takes an
+    origin as the local frame's only once its height estimate runs (ekf_helper.cpp
+    setAltOrigin; one before it offsets the local z by the origin's altitude), and again
+    unchanged."""
     from pymavlink.dialects.v20 import common as mavlink2
 
     from sitl_bridge.config import Home
@@ -81,7 +84,7 @@ def _odometry_sender(instance: int):
     sent = [0]
 
     def send(fields: dict) -> None:
-        if sent[0] % 100 == 0:
+        if sent[0] >= 500 and sent[0] % 100 == 0:
             sock.sendto(origin.pack(mav), target)
         sent[0] += 1
         sock.sendto(mav.odometry_encode(**fields).pack(mav), target)
