@@ -58,6 +58,7 @@ nav:
       - Campaign TOML: formats/campaign.md
       - metrics.json: formats/metrics.md
       - Recording channels: formats/recording.md
+      - Motion-capture stream: formats/mocap.md
   - Architecture: architecture.md
   - Validation: validation.md
   - Performance: performance.md

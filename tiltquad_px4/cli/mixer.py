@@ -106,6 +106,9 @@ def _add_generate(msub: Any) -> None:
     p.add_argument("--px4-default-gains", action="store_true",
                    help="keep PX4's rate and attitude gains (default: write the gains "
                    "'control px4-gains' designs for the vehicle)")
+    p.add_argument("--mocap", action="store_true",
+                   help="EKF2 on motion capture (external vision position, height and yaw; "
+                        "GPS and magnetometer off)")
     p.set_defaults(func=cmd_generate)
 
 
@@ -313,7 +316,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
     paths = generate(args.vehicle, args.out, px4=args.px4, layout=args.layout,
                      mixer_name=args.mixer_name, lateral=args.lateral_forces,
-                     default_gains=args.px4_default_gains)
+                     default_gains=args.px4_default_gains, mocap=args.mocap)
     for p in paths:
         print(p)
     return 0

@@ -2,7 +2,7 @@
 
 PX4 keeps the motors, the altitude, the yaw and a level core; the companion owns the tilt
 servos (thesis section 2.4.3: the +-x and +-y motions through the tilts) and sends them with
-MAV_CMD_DO_SET_ACTUATOR.
+MAV_CMD_DO_SET_ACTUATOR; it also forwards motion-capture poses to PX4 (:mod:`.mocap`).
 """
 
 __all__: list[str] = []
