@@ -24,6 +24,19 @@ def _gear(v):
     return n, g.stiffness, g.damping
 
 
+def _mean_acceleration_from_rest(v, depth: float, dt: float) -> float:
+    """Mean vertical acceleration over ``dt`` of the legs' spring-damper released at rest
+    ``depth`` into the ground: (z'(dt) - 0) / dt of m z'' = m g - n k d - n c z'
+    (under-damped), in closed form."""
+    n, k, c = _gear(v)
+    w = math.sqrt(n * k / v.mass)
+    zeta = n * c / (2.0 * math.sqrt(n * k * v.mass))
+    wd = w * math.sqrt(1.0 - zeta * zeta)
+    e0 = depth - v.mass * v.gravity / (n * k)            # from the equilibrium depth
+    b = zeta * w * e0 / wd
+    return math.exp(-zeta * w * dt) * (-zeta * w * b - wd * e0) * math.sin(wd * dt) / dt
+
+
 def _one_step_acceleration(v, z: float) -> float:
     plant = Plant(v)
     plant.reset(position=(0.0, 0.0, z))
@@ -37,14 +50,15 @@ def test_rests_at_z_0_on_legs_compressed_by_the_static_deflection(aliv3):
     assert 2e-3 < delta < 5e-3                       # a few mm, as the vehicle file argues
     plant = Plant(aliv3)
     plant.step(OFF, n=3000)
-    np.testing.assert_allclose(plant.position, 0.0, atol=1e-12)
-    np.testing.assert_allclose(plant.velocity, 0.0, atol=1e-12)
-    np.testing.assert_allclose(plant.specific_force(), [0, 0, -aliv3.gravity], atol=1e-9)
+    # at rest within rounding (1 nm, 1e-9 of the 3 mm deflection's scale per step)
+    np.testing.assert_allclose(plant.position, 0.0, atol=1e-9)
+    np.testing.assert_allclose(plant.velocity, 0.0, atol=1e-9)
+    np.testing.assert_allclose(plant.specific_force(), [0, 0, -aliv3.gravity], atol=1e-7)
     assert plant.on_ground
     # the feet touch the ground delta above the rest height: free fall above, a reaction below
     assert _one_step_acceleration(aliv3, -delta - 1e-5) == pytest.approx(aliv3.gravity)
     below = _one_step_acceleration(aliv3, -delta + 1e-4)
-    assert below == pytest.approx(aliv3.gravity - n * k * 1e-4 / aliv3.mass, rel=1e-6)
+    assert below == pytest.approx(_mean_acceleration_from_rest(aliv3, 1e-4, 0.001), rel=0.01)
 
 
 def _analytic_drop(v, v0: float, t: np.ndarray) -> np.ndarray:

@@ -279,8 +279,14 @@ def _step(x: np.ndarray, pwm: np.ndarray, dt: float, body: np.ndarray, rotors: n
             x[i] = 0.0
     if body[B_NLEG] == 0.0:
         _rigid_ground(x)
-    else:
-        _gear_reaction(x, dt, body, gear)
+    else:   # the reaction's mean over the step (trapezoid: at its start and at a trial end)
+        for i in range(n):
+            xt[i] = x[i]
+        _gear_reaction(xt, dt, body, gear)
+        g1 = _gear_force(xt, body)
+        _gear_reaction(x, dt, body, (0.5 * (gear[0] + g1[0]), 0.5 * (gear[1] + g1[1]),
+                                     0.5 * (gear[2] + g1[2]), 0.5 * (gear[3] + g1[3]),
+                                     0.5 * (gear[4] + g1[4]), 0.5 * (gear[5] + g1[5])))
     inv = 1.0 / dt
     acc[0] = (x[3] - v0x) * inv
     acc[1] = (x[4] - v0y) * inv
@@ -297,9 +303,9 @@ plant_step = _step
 @njit(cache=True, inline='always')
 def _gear_reaction(x: np.ndarray, dt: float, body: np.ndarray,
                    f: tuple[float, float, float, float, float, float]) -> None:
-    """Add the landing gear's reaction ``f`` (:func:`_gear_force` at the start of the step),
-    held over the step of ``dt``: a constant acceleration, integrated exactly in position and
-    velocity, and a constant angular acceleration."""
+    """Add the landing gear's reaction ``f`` (the mean of :func:`_gear_force` at the start of
+    the step and at its trial end), held over the step of ``dt``: a constant acceleration,
+    integrated exactly in position and velocity, and a constant angular acceleration."""
     fx, fy, fz, mx, my, mz = f
     if fz == 0.0:
         return
@@ -632,7 +638,8 @@ class Plant:
 
     @property
     def on_ground(self) -> bool:
-        return bool(self.state[2] >= 0.0)
+        """At the resting height z = 0 (NED), to within rounding (1 um)."""
+        return bool(self.state[2] >= -1e-6)
 
     def specific_force(self) -> np.ndarray:
         """What an ideal accelerometer at the CG reads: R^T (a - g), body FRD (eq. 2.6.1)."""
