@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group
+from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group, path_word
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.model.linear import (
     BV_ROWS,
@@ -39,6 +40,33 @@ def register(sub: Any) -> None:
     add_vehicle_option(p)
     add_json_option(p)
     p.set_defaults(func=cmd_linearize)
+    _register_identification(msub)
+
+
+def _register_identification(msub: Any) -> None:
+    """``model identify`` and ``model validate``."""
+    p = msub.add_parser("identify", help="identify the vehicle from flight logs: lags, KT, KQ, "
+                        "inertia, Bv rows; write a vehicle TOML")
+    p.add_argument("logs", nargs="+", type=path_word("a log file"), metavar="LOG",
+                   help="PX4 ULog, MAVLink tlog or tiltquad-px4 MCAP recording")
+    p.add_argument("--vehicle", type=path_word("a vehicle name or TOML file"), default="aliv3",
+                   metavar="BASE", help="the vehicle the logs are of: geometry, mass, motor "
+                   "and servo gains are taken from it (default aliv3)")
+    p.add_argument("--out", type=path_word("a TOML file"), required=True, metavar="FILE.toml",
+                   help="the identified vehicle file to write")
+    p.add_argument("--report", type=path_word("a folder"), metavar="DIR", default=None,
+                   help="also write DIR/identification.json and PNG plots")
+    add_json_option(p)
+    p.set_defaults(func=cmd_identify)
+
+    p = msub.add_parser("validate", help="replay a log's actuator commands through the model: "
+                        "how well it predicts the angular rates and accelerations")
+    p.add_argument("log", type=path_word("a log file"), metavar="LOG")
+    add_vehicle_option(p)
+    p.add_argument("--out", type=str, metavar="DIR", default=None,
+                   help="write DIR/validation.json and PNG plots")
+    add_json_option(p)
+    p.set_defaults(func=cmd_validate)
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
@@ -183,4 +211,29 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["register", "add_vehicle_option", "describe", "linear_json", "hover_trim"]
+def cmd_identify(args: argparse.Namespace) -> int:
+    from tiltquad_px4.identify.run import identify_logs, summary_table
+
+    base = load_vehicle(args.vehicle)
+    ident = identify_logs(args.logs, base, args.out, args.report)
+    if args.json:
+        print(json.dumps(ident.to_dict(), indent=2))
+    else:
+        print(f"identified {base.name} from {', '.join(ident.logs)} (95 % jackknife intervals)")
+        print(summary_table(ident, base))
+    print(f"wrote {args.out}" + (f" and {args.report}/" if args.report else ""),
+          file=sys.stderr)
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from tiltquad_px4.identify.validate import validate_log, validation_table
+
+    vehicle = load_vehicle(args.vehicle)
+    result = validate_log(args.log, vehicle, args.out)
+    print(json.dumps(result.to_dict(), indent=2) if args.json else validation_table(result))
+    return 0
+
+
+__all__ = ["register", "add_vehicle_option", "cmd_identify", "cmd_validate", "describe",
+           "linear_json", "hover_trim"]

@@ -210,6 +210,7 @@ class Simulation:
                                              for st in scenario.steps)
         self.sensors = SensorSuite.from_vehicle(v, self.rng, home_altitude=config.home_altitude)
         self.plant = Plant(v, dt=1.0 / config.plant_rate)
+        self.excitation = _excitation_indices(v, scenario)
 
     # ------------------------------------------------------------------ main loop
     def run(self, sink: Sink | None = None, progress: Callable[[float], None] | None = None
@@ -236,6 +237,19 @@ class Simulation:
             self.result = SimResult(self.scenario.name, loop.step * loop.dt,
                                     _time.perf_counter() - wall0, loop.step, interrupted)
         return self.result
+
+
+def _excitation_indices(vehicle, scenario: Scenario) -> list[tuple[int, object]]:
+    """(actuator index, excitation) of the scenario's ``[[excitation]]`` entries; an unknown
+    actuator name is a UserError naming the vehicle's actuators."""
+    names = vehicle.actuator_names
+    out = []
+    for i, e in enumerate(scenario.excitations):
+        if e.actuator not in names:
+            raise UserError(f"scenario {scenario.name}: excitation[{i}].actuator: {e.actuator!r}"
+                            f" is not an actuator of vehicle {vehicle.name} ({', '.join(names)})")
+        out.append((names.index(e.actuator), e))
+    return out
 
 
 def _truth_msg(row: np.ndarray) -> dict:
@@ -516,7 +530,7 @@ class _ClosedLoop:
         sim, cfg = self.sim, self.cfg
         alt_tick = self.tick % self.n.alt == 0
         if cfg.controller != "lqr":
-            pwm = self._cascade_step(ref, alt_tick)
+            pwm = self._excite(self._cascade_step(ref, alt_tick))
             if self.dbc is not None:         # the same servo output stage as the LQR's
                 pwm[sim.vehicle.n_motors:] = self.dbc(pwm[sim.vehicle.n_motors:])
             self.pwm = pwm
@@ -530,12 +544,21 @@ class _ClosedLoop:
             self.u_ff = sim.lqr.feedforward(self.x_ff)
         elif cfg.tilt_compensation == "reference" and self._ref_changed(ref):
             self.u_ff = sim.lqr.feedforward(self.x_ref)
-        pwm = np.clip(sim.trim_pwm + self.u_ff - self.K_rest @ e[self.non_alt] + self.u_alt,
-                      sim.pwm_min, sim.pwm_max)
+        pwm = self._excite(np.clip(sim.trim_pwm + self.u_ff - self.K_rest @ e[self.non_alt]
+                                   + self.u_alt, sim.pwm_min, sim.pwm_max))
         if self.dbc is not None:
             n_motors = sim.vehicle.n_motors
             pwm[n_motors:] = self.dbc(pwm[n_motors:])
         self.pwm = pwm
+
+    def _excite(self, pwm: np.ndarray) -> np.ndarray:
+        """The scenario's actuator excitations added to the controller's PWM (saturated)."""
+        if not self.sim.excitation:
+            return pwm
+        t = self.step * self.dt
+        for i, e in self.sim.excitation:
+            pwm[i] += e.offset(t)
+        return np.clip(pwm, self.sim.pwm_min, self.sim.pwm_max)
 
     def _cascade_step(self, ref: dict, alt_tick: bool) -> np.ndarray:
         """PWM from the PX4-style cascade through the mixer; the thrust is updated at the

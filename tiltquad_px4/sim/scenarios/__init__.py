@@ -32,8 +32,9 @@ from pathlib import Path
 
 from tiltquad_px4.errors import UserError
 
-__all__ = ["ANGLE_SIGNALS", "BUILTIN", "load_scenario", "parse_scenario", "ReferenceStep",
-           "Scenario", "SIGNALS"]
+__all__ = ["ANGLE_SIGNALS", "BUILTIN", "Excitation", "EXCITATION_KINDS", "load_scenario",
+           "MAX_EXCITATION_US", "parse_scenario", "ReferenceStep", "Scenario", "SIGNALS",
+           "TOOL_SCENARIOS"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -48,6 +49,12 @@ BUILTIN = (
     "attitude-steps", "altitude-step", "altitude-under-attitude-steps", "position-steps",
     "position-hold", "estimation", "full-system", "unfavourable-start", "flight-test",
 )
+#: built-in scenarios that serve a tool rather than a thesis figure (``model identify``)
+TOOL_SCENARIOS = ("identification",)
+#: actuator excitation shapes: a doublet (+a then -a, ``width`` each) or a linear chirp
+EXCITATION_KINDS = ("doublet", "chirp")
+#: the largest actuator excitation a scenario may add, us
+MAX_EXCITATION_US = 200.0
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,42 @@ class ReferenceStep:
     time: float
     signal: str
     value: float
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """An additive PWM excitation of one actuator, repeated ``repeat`` times every ``period``.
+
+    ``kind`` "doublet": +amplitude for ``width`` s, then -amplitude for ``width`` s;
+    "chirp": amplitude sin(2 pi f t) with f rising linearly from ``f0_hz`` to ``f1_hz`` over
+    ``width`` s.
+    """
+
+    actuator: str
+    kind: str
+    start: float
+    width: float
+    amplitude_us: float
+    repeat: int = 1
+    period: float = 0.0
+    f0_hz: float = 0.5
+    f1_hz: float = 5.0
+
+    def offset(self, t: float) -> float:
+        """The PWM offset at time ``t``, us."""
+        k = 0 if self.period <= 0 else int((t - self.start) // self.period)
+        if t < self.start or k >= self.repeat:
+            return 0.0
+        tau = t - self.start - k * self.period
+        if self.kind == "doublet":
+            if tau < self.width:
+                return self.amplitude_us
+            return -self.amplitude_us if tau < 2 * self.width else 0.0
+        if tau >= self.width:
+            return 0.0
+        rate = (self.f1_hz - self.f0_hz) / self.width
+        return self.amplitude_us * math.sin(2 * math.pi * (self.f0_hz * tau
+                                                            + 0.5 * rate * tau * tau))
 
 
 @dataclass(frozen=True)
@@ -75,6 +118,7 @@ class Scenario:
     estimation: bool = False
     figure: str = ""
     source: str = ""
+    excitations: tuple[Excitation, ...] = ()
 
     def initial_reference(self) -> dict[str, float]:
         """Reference values at t = 0: hold the initial position, level, initial yaw."""
@@ -102,7 +146,7 @@ def _vec3(src: str, key: str, value: object) -> tuple[float, float, float]:
 def parse_scenario(data: dict, src: str) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML ``data``; ``src`` names the file in errors."""
     known = {"name", "description", "duration", "figure", "initial", "step", "rate_limit",
-             "metrics", "source"}
+             "metrics", "source", "excitation"}
     for key in data:
         if key not in known:
             raise _fail(src, key, f"unknown key (expected one of {', '.join(sorted(known))})")
@@ -124,7 +168,7 @@ def parse_scenario(data: dict, src: str) -> Scenario:
         initial_position=pos, initial_euler=eul, steps=tuple(steps), rate_limits=limits,
         drift=bool(met.get("drift", False)), altitude_drop=bool(met.get("altitude_drop", False)),
         estimation=bool(met.get("estimation", False)), figure=str(data.get("figure", "")),
-        source=str(data.get("source", "")))
+        source=str(data.get("source", "")), excitations=tuple(_excitations(data, src, duration)))
 
 
 def _initial(data: dict, src: str) -> tuple[tuple[float, float, float], tuple[float, ...]]:
@@ -169,6 +213,63 @@ def _steps(data: dict, src: str, duration: float) -> list[ReferenceStep]:
     return steps
 
 
+_EXC_KEYS = ("actuator", "kind", "start", "width", "amplitude_us", "repeat", "period", "f0_hz",
+             "f1_hz")
+
+
+def _excitations(data: dict, src: str, duration: float) -> list[Excitation]:
+    """[[excitation]]: additive actuator PWM excitations (the actuator's name is checked
+    against the vehicle when the run starts)."""
+    raw = data.get("excitation", [])
+    if not isinstance(raw, list):
+        raise _fail(src, "excitation", "expected an array of tables ([[excitation]])")
+    out = []
+    for i, e in enumerate(raw):
+        key = f"excitation[{i}]"
+        if not isinstance(e, dict):
+            raise _fail(src, key, "expected a table")
+        for k in e:
+            if k not in _EXC_KEYS:
+                raise _fail(src, f"{key}.{k}", f"unknown key (expected {', '.join(_EXC_KEYS)})")
+        for k in ("actuator", "start", "width", "amplitude_us"):
+            if k not in e:
+                raise _fail(src, f"{key}.{k}", "missing")
+        if not isinstance(e["actuator"], str) or not e["actuator"]:
+            raise _fail(src, f"{key}.actuator", "expected an actuator name (motor1, phi2, ..)")
+        kind = e.get("kind", "doublet")
+        if kind not in EXCITATION_KINDS:
+            raise _fail(src, f"{key}.kind", f"{kind!r} is not one of "
+                        f"{', '.join(EXCITATION_KINDS)}")
+        num = {k: _number(src, f"{key}.{k}", e[k]) for k in _EXC_KEYS[2:] if k in e}
+        repeat = num.get("repeat", 1.0)
+        if repeat < 1 or repeat != int(repeat):
+            raise _fail(src, f"{key}.repeat", "must be a whole number >= 1")
+        exc = Excitation(e["actuator"], kind, num["start"], num["width"], num["amplitude_us"],
+                         int(repeat), num.get("period", 0.0), num.get("f0_hz", 0.5),
+                         num.get("f1_hz", 5.0))
+        _check_excitation(src, key, exc, duration)
+        out.append(exc)
+    return out
+
+
+def _check_excitation(src: str, key: str, e: Excitation, duration: float) -> None:
+    """Ranges of one excitation: inside the run, at most MAX_EXCITATION_US, no overlap of
+    its own repeats."""
+    if not 0.0 <= e.start < duration:
+        raise _fail(src, f"{key}.start", f"{e.start:g} s is outside the run (0 .. {duration:g} s)")
+    if e.width <= 0:
+        raise _fail(src, f"{key}.width", "must be > 0")
+    if not 0 < abs(e.amplitude_us) <= MAX_EXCITATION_US:
+        raise _fail(src, f"{key}.amplitude_us", f"{e.amplitude_us:g} us is outside "
+                    f"(0, {MAX_EXCITATION_US:g}] in magnitude")
+    length = 2 * e.width if e.kind == "doublet" else e.width
+    if e.repeat > 1 and e.period < length:
+        raise _fail(src, f"{key}.period", f"{e.period:g} s is shorter than one {e.kind} "
+                    f"({length:g} s)")
+    if not 0 < e.f0_hz <= e.f1_hz:
+        raise _fail(src, f"{key}.f0_hz", "expected 0 < f0_hz <= f1_hz")
+
+
 def _rate_limits(data: dict, src: str) -> dict[str, float]:
     """[rate_limit]: positive rate limits per signal (deg/s in the file for angles, rad/s out)."""
     limits = {}
@@ -202,13 +303,14 @@ def _metric_flags(data: dict, src: str) -> dict:
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by name, or a scenario TOML file; raises UserError on bad input."""
     s = str(name_or_path)
-    if s in BUILTIN:
+    if s in BUILTIN or s in TOOL_SCENARIOS:
         text = resources.files(__package__).joinpath(f"{s}.toml").read_text(encoding="utf-8")
         src = f"{s}.toml (built-in)"
     else:
         path = Path(s)
         if not path.is_file():
-            raise UserError(f"{s}: no such scenario (built-in: {', '.join(BUILTIN)}) or file")
+            raise UserError(f"{s}: no such scenario (built-in: "
+                            f"{', '.join(BUILTIN + TOOL_SCENARIOS)}) or file")
         text = path.read_text(encoding="utf-8")
         src = str(path)
     try:
