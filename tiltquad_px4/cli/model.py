@@ -54,7 +54,7 @@ def _register_identification(msub: Any) -> None:
                    "and servo gains are taken from it (default aliv3)")
     p.add_argument("--out", type=path_word("a TOML file"), required=True, metavar="FILE.toml",
                    help="the identified vehicle file to write")
-    p.add_argument("--report", type=path_word("a folder"), metavar="DIR", default=None,
+    p.add_argument("--report", type=str, metavar="DIR", default=None,
                    help="also write DIR/identification.json and PNG plots")
     add_json_option(p)
     p.set_defaults(func=cmd_identify)

@@ -107,8 +107,9 @@ class _Stack:
         self.b_rot = np.minimum((t_rot * BLOCKS / span).astype(int), BLOCKS - 1)
         self.b_acc = np.minimum((t_acc * BLOCKS / span).astype(int), BLOCKS - 1)
 
-    def pwm(self, tau_m: float, tau_s: float, delay: float) -> tuple[np.ndarray, np.ndarray]:
-        parts = [e.pwm_regressors(tau_m, tau_s, delay) for e in self.eqs]
+    def pwm(self, tau_m: float, tau_s: float, delay: float, squared: bool = False
+            ) -> tuple[np.ndarray, np.ndarray]:
+        parts = [e.pwm_regressors(tau_m, tau_s, delay, squared) for e in self.eqs]
         return np.vstack([p[0] for p in parts]), np.vstack([p[1] for p in parts])
 
     def wrench(self, tau_m: float, tau_s: float, delay: float) -> tuple[np.ndarray, np.ndarray]:
@@ -141,7 +142,7 @@ def _regression_rows(stack: _Stack, lags: tuple[float, float, float]
                      ) -> tuple[Spread, dict[str, float], dict[str, float]]:
     """The moment and force rows of Bv fitted model-free (6 x n_actuators, per us), the VAF
     of each row's fit and the condition numbers of the two fits."""
-    rot, acc = stack.pwm(*lags)
+    rot, acc = stack.pwm(*lags, squared=True)
     s_rot = block_sums(_with_ones(rot), stack.y_rot, stack.b_rot)
     s_acc = block_sums(_with_ones(acc), stack.y_acc, stack.b_acc)
 
