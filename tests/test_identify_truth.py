@@ -48,6 +48,7 @@ def changed_vehicle(seed: int, path: Path) -> dict[str, float]:
 def fly_and_identify(tmp: Path, seed: int) -> tuple[dict, dict, Path, Path]:
     """Changed vehicle, its simulated identification flight and ``model identify`` on it:
     (truth, identification.json, changed vehicle file, identified vehicle file)."""
+    tmp.mkdir(parents=True, exist_ok=True)
     truth_file = tmp / "changed.toml"
     truth = changed_vehicle(seed, truth_file)
     run = tmp / "run"

@@ -42,6 +42,8 @@ class IdentData:
         Mean angular rate (rad/s) and specific force (m/s^2) over each interval, body FRD.
     airborne : ndarray of bool
         Per interval: in the air with every motor spinning.
+    notes : list of str
+        What was left out and why (a damaged or truncated file's bad part).
     """
 
     name: str
@@ -51,6 +53,7 @@ class IdentData:
     gyro: np.ndarray
     accel: np.ndarray
     airborne: np.ndarray
+    notes: list[str]
 
 
 def _merge_boxes(t: np.ndarray, values: np.ndarray, min_box: float
@@ -127,4 +130,6 @@ def identification_data(path: str | Path, vehicle: Vehicle) -> IdentData:
     if airborne.sum() * dt < MIN_AIRBORNE_S:
         raise UserError(f"{path}: only {airborne.sum() * dt:.1f} s airborne with every motor "
                         f"spinning (identification needs at least {MIN_AIRBORNE_S:g} s)")
-    return IdentData(name, t_pwm, pwm, t_imu, means[:, :3], means[:, 3:], airborne)
+    notes = [f"{name}: {n} (identified from the readable part only)"
+             for n in log.integrity.notes] if not log.integrity.ok else []
+    return IdentData(name, t_pwm, pwm, t_imu, means[:, :3], means[:, 3:], airborne, notes)

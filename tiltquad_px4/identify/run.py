@@ -40,7 +40,10 @@ def identify_logs(logs: list[str], base: Vehicle, out: str | Path,
                                  v["motor time constant"].value,
                                  v["servo time constant"].value if base.servos else None)
     dead = v["dead time"]
-    header = [f"dead time (command to IMU, not a vehicle-file value): {dead.value * 1e3:.2f} "
+    notes = [n for d in datas for n in d.notes]
+    for n in notes:
+        _say(progress, f"note: {n}")
+    header = [*notes, f"dead time (command to IMU, not a vehicle-file value): {dead.value * 1e3:.2f} "
               f"ms, 95 % {dead.lo * 1e3:.2f} .. {dead.hi * 1e3:.2f} ms",
               "fit quality (VAF %):",
               *[f"  {k}: {x:.1f}" for k, x in ident.vaf.items()]]
