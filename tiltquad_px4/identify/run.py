@@ -43,8 +43,8 @@ def identify_logs(logs: list[str], base: Vehicle, out: str | Path,
     notes = [n for d in datas for n in d.notes]
     for n in notes:
         _say(progress, f"note: {n}")
-    header = [*notes, f"dead time (command to IMU, not a vehicle-file value): {dead.value * 1e3:.2f} "
-              f"ms, 95 % {dead.lo * 1e3:.2f} .. {dead.hi * 1e3:.2f} ms",
+    header = [*notes, "dead time (command to IMU, not a vehicle-file value): "
+              f"{dead.value * 1e3:.2f} ms, 95 % {dead.lo * 1e3:.2f} .. {dead.hi * 1e3:.2f} ms",
               "fit quality (VAF %):",
               *[f"  {k}: {x:.1f}" for k, x in ident.vaf.items()]]
     text = identified_toml(vehicle, v, ident.logs, base.name, header)
