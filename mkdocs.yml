@@ -49,6 +49,7 @@ nav:
       - Simulator and demo: guide/sim.md
       - PX4 SITL: guide/sitl.md
       - Flight logs: guide/log.md
+      - Identification: guide/identify.md
       - Python API: guide/python.md
   - File formats:
       - Vehicle TOML: formats/vehicle.md

@@ -16,6 +16,9 @@ coasting at 5 m/s.  So the attitude steps come as doublets of 1 s steps (the opp
 takes most of the speed out again), and between them and during the yaw manoeuvre the script
 stops the vehicle through small roll/pitch setpoints (``hold`` steps: a velocity loop).
 - ``flight-test``: attitude steps, then the yaw manoeuvre.
+- ``identification``: for ``model identify``: four rounds of short roll, pitch (8 deg,
+  0.4 s each way) and yaw (20 deg) doublets; PX4's allocation turns them into motor and
+  servo excursions (see :mod:`sitl_bridge.identification`).
 """
 
 from __future__ import annotations
@@ -65,6 +68,12 @@ _ATT = (AttitudeStep(1.0, roll_deg=10.0), AttitudeStep(1.0, roll_deg=-10.0),
         AttitudeStep(1.0, pitch_deg=10.0), AttitudeStep(1.0, pitch_deg=-10.0),
         AttitudeStep(3.0, hold=True))
 
+def _identification_steps() -> tuple[AttitudeStep, ...]:
+    from sitl_bridge.identification import IDENTIFICATION_STEPS
+
+    return IDENTIFICATION_STEPS
+
+
 MANEUVERS: dict[str, Maneuver] = {
     m.name: m for m in (
         Maneuver("hover", "take-off to 2 m, hover 10 s, land"),
@@ -72,6 +81,8 @@ MANEUVERS: dict[str, Maneuver] = {
         Maneuver("attitude-steps", "hover, roll +10/-10 deg and back, pitch +10/-10 deg and "
                  "back, land", _ATT),
         Maneuver("flight-test", "hover, attitude steps, the yaw manoeuvre, land", _ATT + _YAW),
+        Maneuver("identification", "hover, roll, pitch and yaw doublets for model identify, "
+                 "land", _identification_steps(), hover_s=5.0),
     )
 }
 

@@ -86,6 +86,14 @@ COMMANDS: dict[tuple[str, ...], Command] = {
     ("model", "show"): Command(("model", "show"), {"--vehicle": VEH, "--toml": FLAG}),
     ("model", "trim"): Command(("model", "trim"), {"--vehicle": VEH, "--json": FLAG}),
     ("model", "linearize"): Command(("model", "linearize"), {"--vehicle": VEH, "--json": FLAG}),
+    # the quick recording is too short to identify from: a valid run ends with exit 2 too
+    ("model", "identify"): Command(
+        ("model", "identify", "{logs}", "--out", "{out}"),
+        {"logs": IN, "--vehicle": VEH, "--out": OUT, "--report": OUT, "--json": FLAG},
+        ok=(0, 2), examples=8),
+    ("model", "validate"): Command(
+        ("model", "validate", "{log}"),
+        {"log": IN, "--vehicle": VEH, "--out": OUT, "--json": FLAG}, ok=(0, 2), examples=8),
     ("mixer", "check"): Command(("mixer", "check", "{files}"), {"files": IN, "--quiet": FLAG}),
     ("mixer", "eval"): Command(
         ("mixer", "eval", "{file}"),
@@ -212,7 +220,8 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     return files
 
 
-VALID = {"files": "mixer", "file": "mixer", "a": "mixer", "b": "mixer8", "scenario": "scenario"}
+VALID = {"files": "mixer", "file": "mixer", "a": "mixer", "b": "mixer8", "scenario": "scenario",
+         "logs": "mcap", "log": "mcap"}
 LOG_VALID = {"files": "mcap", "file": "mcap", "a": "mcap", "b": "mcap"}
 NOT_THERE = ["missing", "missing.toml", "missing.mcap", "no/such/folder/x.mix"]
 

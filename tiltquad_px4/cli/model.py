@@ -10,7 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group, path_word
+from tiltquad_px4.cli import (
+    add_json_option,
+    add_vehicle_option,
+    command_group,
+    output_file,
+    output_folder,
+    path_word,
+)
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.model.linear import (
     BV_ROWS,
@@ -52,9 +59,9 @@ def _register_identification(msub: Any) -> None:
     p.add_argument("--vehicle", type=path_word("a vehicle name or TOML file"), default="aliv3",
                    metavar="BASE", help="the vehicle the logs are of: geometry, mass, motor "
                    "and servo gains are taken from it (default aliv3)")
-    p.add_argument("--out", type=path_word("a TOML file"), required=True, metavar="FILE.toml",
+    p.add_argument("--out", type=output_file, required=True, metavar="FILE.toml",
                    help="the identified vehicle file to write")
-    p.add_argument("--report", type=str, metavar="DIR", default=None,
+    p.add_argument("--report", type=output_folder, metavar="DIR", default=None,
                    help="also write DIR/identification.json and PNG plots")
     add_json_option(p)
     p.set_defaults(func=cmd_identify)
@@ -63,7 +70,7 @@ def _register_identification(msub: Any) -> None:
                         "how well it predicts the angular rates and accelerations")
     p.add_argument("log", type=path_word("a log file"), metavar="LOG")
     add_vehicle_option(p)
-    p.add_argument("--out", type=str, metavar="DIR", default=None,
+    p.add_argument("--out", type=output_folder, metavar="DIR", default=None,
                    help="write DIR/validation.json and PNG plots")
     add_json_option(p)
     p.set_defaults(func=cmd_validate)
@@ -212,10 +219,15 @@ def cmd_linearize(args: argparse.Namespace) -> int:
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
+    from tiltquad_px4.errors import UserError
     from tiltquad_px4.identify.run import identify_logs, summary_table
 
     base = load_vehicle(args.vehicle)
-    ident = identify_logs(args.logs, base, args.out, args.report)
+    try:
+        ident = identify_logs(args.logs, base, args.out, args.report)
+    except UserError as exc:
+        where = f"{args.out}" + (f" or {args.report}" if args.report else "")
+        raise UserError(f"{exc}; nothing written to {where}") from None
     if args.json:
         print(json.dumps(ident.to_dict(), indent=2))
     else:
@@ -227,10 +239,15 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from tiltquad_px4.errors import UserError
     from tiltquad_px4.identify.validate import validate_log, validation_table
 
     vehicle = load_vehicle(args.vehicle)
-    result = validate_log(args.log, vehicle, args.out)
+    try:
+        result = validate_log(args.log, vehicle, args.out)
+    except UserError as exc:
+        raise UserError(f"{exc}" + (f"; nothing written to {args.out}" if args.out else "")
+                        ) from None
     print(json.dumps(result.to_dict(), indent=2) if args.json else validation_table(result))
     return 0
 

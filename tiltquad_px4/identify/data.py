@@ -71,6 +71,51 @@ def _merge_boxes(t: np.ndarray, values: np.ndarray, min_box: float
     return edges, means
 
 
+def _held(t_from: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``values`` sampled at ``t``, each held from its time stamp (zero-order hold)."""
+    k = np.clip(np.searchsorted(t_from, t, side="right") - 1, 0, t_from.size - 1)
+    return values[k]
+
+
+def _thrust_model_inverse(u: np.ndarray, factor: float) -> np.ndarray:
+    """The output x (0..1) whose thrust f x^2 + (1 - f) x is ``u``: what PX4's motor output
+    function sends for the allocator's thrust (``THR_MDL_FAC``,
+    ``src/lib/mixer_module/functions/FunctionMotors.hpp``)."""
+    if not 1e-6 < factor <= 1.0:
+        return u
+    b = (1.0 - factor) / (2.0 * factor)
+    return -b + np.sqrt(b * b + u / factor)
+
+
+def _commands(log, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, str]:
+    """Actuator commands in us: PX4's allocator outputs (``actuator_motors`` 0..1,
+    ``actuator_servos`` -1..1) when they are logged faster than ``actuator_outputs``, spanning
+    each actuator's PWM range as PX4's output drivers do; else the logged PWM."""
+    out = log.signals["outputs"]
+    nm, ns = vehicle.n_motors, vehicle.n_servos
+    if not (log.has("motors") and (ns == 0 or log.has("servos"))):
+        return out.t, out.values, out.source
+    m = log.signals["motors"]
+    sv = log.signals["servos"] if ns else m
+    fast = np.median(np.diff(m.t)) < 0.5 * np.median(np.diff(out.t))
+    if not fast or m.values.ndim != 2 or m.values.shape[1] < nm or \
+            (ns and (sv.values.ndim != 2 or sv.values.shape[1] < ns)):
+        return out.t, out.values, out.source
+    lo = np.array([r.motor.pwm_min for r in vehicle.rotors])
+    hi = np.array([r.motor.pwm_max for r in vehicle.rotors])
+    x = _thrust_model_inverse(np.clip(np.nan_to_num(m.values[:, :nm]), 0.0, 1.0),
+                              float(log.parameters.get("THR_MDL_FAC", 0.0) or 0.0))
+    motors = lo + x * (hi - lo)
+    cols = [motors]
+    if ns:
+        u = np.clip(np.nan_to_num(_held(sv.t, sv.values[:, :ns], m.t)), -1.0, 1.0)
+        trim = np.array([x.pwm_trim for x in vehicle.servos])
+        up = np.array([x.pwm_max for x in vehicle.servos]) - trim
+        down = trim - np.array([x.pwm_min for x in vehicle.servos])
+        cols.append(trim + np.where(u >= 0, u * up, u * down))
+    return m.t, np.hstack(cols), f"{m.source} and {sv.source} (full rate)"
+
+
 def _airborne(log, t_mid: np.ndarray, t_pwm: np.ndarray, pwm: np.ndarray,
               vehicle: Vehicle) -> np.ndarray:
     """In the air (the log's land detector, else everything) with all motors above their
@@ -122,7 +167,8 @@ def identification_data(path: str | Path, vehicle: Vehicle) -> IdentData:
         raise UserError(f"{path}: gyro and accelerometer samples are not on one time base")
     both = np.hstack([gyro.values[:n], accel.values[:n]])
     t_imu, means = _merge_boxes(t_imu, both, MIN_BOX_S)
-    t_pwm, pwm = out.t, np.nan_to_num(out.values, nan=0.0)
+    t_pwm, pwm, _ = _commands(log, vehicle)
+    pwm = np.nan_to_num(pwm, nan=0.0)
     keep = (t_imu[1:] > t_pwm[0]) & (t_imu[:-1] >= t_pwm[0])
     t_mid = 0.5 * (t_imu[1:] + t_imu[:-1])
     airborne = keep & _airborne(log, t_mid, t_pwm, pwm, vehicle)

@@ -79,17 +79,23 @@ class Identification:
     #: ``t`` (s, the logs one after the other), ``measured`` and ``fitted`` (n, 3) angular
     #: accelerations of the rotational rows, for the report's plots
     series: dict[str, np.ndarray] = field(default_factory=dict)
+    #: what was left out and why
+    notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """The JSON form of the report."""
+        def plain(a: np.ndarray) -> list:
+            return [[None if not np.isfinite(x) else float(x) for x in row] for row in a]
+
         def rows(s: Spread) -> dict:
             return {"rows": ["p'", "q'", "r'", "u'", "v'", "w'"], "actuators": self.actuators,
-                    "value": s.value.tolist(), "se": s.se.tolist(), "lo": s.lo.tolist(),
-                    "hi": s.hi.tolist(), "unit": "rad/s^2 or m/s^2 per us"}
+                    "value": plain(s.value), "se": plain(s.se), "lo": plain(s.lo),
+                    "hi": plain(s.hi), "unit": "rad/s^2 or m/s^2 per us",
+                    "null": "an actuator the logs do not excite"}
         return {"logs": self.logs, "values": {k: e.to_dict() for k, e in self.values.items()},
                 "bv": rows(self.bv), "bv_regression": rows(self.bv_regression),
                 "trim_pwm_us": self.trim_pwm.tolist(), "vaf_percent": self.vaf,
-                "condition_number": self.condition}
+                "condition_number": self.condition, "notes": self.notes}
 
 
 class _Stack:
@@ -138,16 +144,20 @@ def _condition(sums) -> float:
     return float(np.linalg.cond(g / np.outer(d, d)))
 
 
-def _regression_rows(stack: _Stack, lags: tuple[float, float, float]
+def _regression_rows(stack: _Stack, lags: tuple[float, float, float], used: list[int]
                      ) -> tuple[Spread, dict[str, float], dict[str, float]]:
-    """The moment and force rows of Bv fitted model-free (6 x n_actuators, per us), the VAF
-    of each row's fit and the condition numbers of the two fits."""
+    """The moment and force rows of Bv fitted model-free (6 x n_actuators, per us; NaN in
+    the columns of actuators not in ``used``), the VAF of each row's fit and the condition
+    numbers of the two fits."""
     rot, acc = stack.pwm(*lags, squared=True)
-    s_rot = block_sums(_with_ones(rot), stack.y_rot, stack.b_rot)
-    s_acc = block_sums(_with_ones(acc), stack.y_acc, stack.b_acc)
+    s_rot = block_sums(_with_ones(rot[:, used]), stack.y_rot, stack.b_rot)
+    s_acc = block_sums(_with_ones(acc[:, used]), stack.y_acc, stack.b_acc)
 
     def rows(b: int | None) -> np.ndarray:
-        return np.vstack([solve(s_rot.total(b))[0][:-1].T, solve(s_acc.total(b))[0][:-1].T])
+        out = np.full((6, rot.shape[1]), np.nan)
+        out[:, used] = np.vstack([solve(s_rot.total(b))[0][:-1].T,
+                                  solve(s_acc.total(b))[0][:-1].T])
+        return out
     vaf = {}
     for s, y, names in ((s_rot, stack.y_rot, ("p'", "q'", "r'")),
                         (s_acc, stack.y_acc, ("u'", "v'", "w'"))):
@@ -220,21 +230,46 @@ def _model_rows(base: Vehicle, phys: Spread, reps: list[np.ndarray]) -> Spread:
     return jackknife(lambda b: full if b is None else bv(reps[b]))
 
 
+def _collinear(stack: _Stack, lags: tuple[float, float, float], used: list[int],
+               names: list[str]) -> list[str]:
+    """The actuators whose regressor the others explain to R^2 > 0.999."""
+    rot, _ = stack.pwm(*lags, squared=True)
+    x = _with_ones(rot[:, used])
+    out = []
+    for j, i in enumerate(used):
+        others = np.delete(x, j, axis=1)
+        coef = np.linalg.lstsq(others, x[:, j], rcond=None)[0]
+        resid = x[:, j] - others @ coef
+        if resid.var() < 1e-3 * max(x[:, j].var(), 1e-300):
+            out.append(names[i])
+    return out or [names[i] for i in used]
+
+
 def _estimate(name: str, s: Spread, unit: str, i: int) -> Estimate:
     return Estimate(name, float(s.value[i]), float(s.se[i]), float(s.lo[i]), float(s.hi[i]),
                     unit)
 
 
-def _check_excitation(stack: _Stack, vehicle: Vehicle) -> None:
-    """Refuse when an actuator's command hardly varies in the airborne data."""
+def _check_excitation(stack: _Stack, vehicle: Vehicle) -> tuple[list[int], list[str]]:
+    """The actuators whose command varies enough, and notes on the servos that do not;
+    refuses when a motor hardly varies (or no servo does) in the airborne data."""
     _, acc = stack.pwm(vehicle.rotors[0].motor.time_constant,
                        vehicle.servos[0].time_constant if vehicle.servos else 0.1, 0.0)
     spread = acc.std(axis=0)
-    for name, s in zip(vehicle.actuator_names, spread):
-        if s < MIN_EXCITATION_US:
-            raise UserError(f"{name}: the logs do not excite it (its command varies by "
-                            f"{s:.2f} us rms; at least {MIN_EXCITATION_US:g} us needed): fly "
-                            "the identification manoeuvre")
+    used, notes = [], []
+    for i, (name, s) in enumerate(zip(vehicle.actuator_names, spread)):
+        why = (f"{name}: the logs do not excite it (its command varies by {s:.2f} us rms; at "
+               f"least {MIN_EXCITATION_US:g} us needed)")
+        if s >= MIN_EXCITATION_US:
+            used.append(i)
+        elif i < vehicle.n_motors:
+            raise UserError(why + ": fly the identification manoeuvre")
+        else:
+            notes.append(why + "; its Bv columns are left out of the regression")
+    if vehicle.servos and len(used) == vehicle.n_motors:
+        raise UserError("servo time constant: the logs excite no servo; fly the "
+                        "identification manoeuvre")
+    return used, notes
 
 
 def _check_interval(e: Estimate) -> None:
@@ -253,18 +288,22 @@ def identify(datas: list[IdentData], vehicle: Vehicle) -> Identification:
     """
     arrays = PlantArrays(vehicle)
     stack = _Stack([LogEquations(d, vehicle, arrays) for d in datas])
-    _check_excitation(stack, vehicle)
+    used, notes = _check_excitation(stack, vehicle)
     tau_s0 = vehicle.servos[0].time_constant if vehicle.servos else 0.1
     theta0 = np.array([np.log(vehicle.rotors[0].motor.time_constant), np.log(tau_s0), 0.0])
     fit = fit_lags(stack.axis_design, stack.y_rot, stack.b_rot, theta0,
                    [0, 1, 2] if vehicle.servos else [0, 2])
     phys, reps, vaf = _physical(stack, fit, vehicle.mass)
     lags = (float(phys.value[5]), float(phys.value[6]), float(phys.value[7]))
-    bv_reg, vaf_reg, cond = _regression_rows(stack, lags)
+    bv_reg, vaf_reg, cond = _regression_rows(stack, lags, used)
     if cond["moment rows"] > MAX_CONDITION:
-        raise UserError(f"roll/pitch/yaw effectiveness (the moment rows of Bv): the actuators "
-                        f"move together (condition number {cond['moment rows']:.3g} > "
-                        f"{MAX_CONDITION:g}); fly the identification manoeuvre")
+        names = _collinear(stack, lags, used, vehicle.actuator_names)
+        notes.append(f"Bv regression: {', '.join(names)} move together (condition number "
+                     f"{cond['moment rows']:.3g} > {MAX_CONDITION:g}), so their columns "
+                     "cannot be told apart model-free; only the identified model's Bv is "
+                     "given")
+        nan = np.full_like(bv_reg.value, np.nan)
+        bv_reg = Spread(nan, nan, nan, nan)
     values = {nm: _estimate(nm, phys, unit, i) for i, (nm, unit) in enumerate(PHYSICAL)
               if vehicle.servos or nm != "servo time constant"}
     for e in values.values():
@@ -273,4 +312,4 @@ def identify(datas: list[IdentData], vehicle: Vehicle) -> Identification:
     bv = _model_rows(vehicle, phys, reps)
     trim = np.median(np.vstack([e.trim for e in stack.eqs]), axis=0)
     return Identification([d.name for d in datas], values, bv, bv_reg, vehicle.actuator_names,
-                          trim, {**vaf, **vaf_reg}, cond, _series(stack, fit))
+                          trim, {**vaf, **vaf_reg}, cond, _series(stack, fit), notes)

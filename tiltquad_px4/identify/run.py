@@ -34,6 +34,8 @@ def identify_logs(logs: list[str], base: Vehicle, out: str | Path,
         datas.append(identification_data(path, base))
     _say(progress, "fitting lags, thrust map, effectiveness and inertia")
     ident = identify(datas, base)
+    for n in ident.notes:
+        _say(progress, f"note: {n}")
     v = ident.values
     vehicle = identified_vehicle(base, v["KT"].value, v["KQ"].value,
                                  np.array([v[k].value for k in ("Ixx", "Iyy", "Izz")]),
@@ -43,7 +45,7 @@ def identify_logs(logs: list[str], base: Vehicle, out: str | Path,
     notes = [n for d in datas for n in d.notes]
     for n in notes:
         _say(progress, f"note: {n}")
-    header = [*notes, "dead time (command to IMU, not a vehicle-file value): "
+    header = [*notes, *ident.notes, "dead time (command to IMU, not a vehicle-file value): "
               f"{dead.value * 1e3:.2f} ms, 95 % {dead.lo * 1e3:.2f} .. {dead.hi * 1e3:.2f} ms",
               "fit quality (VAF %):",
               *[f"  {k}: {x:.1f}" for k, x in ident.vaf.items()]]
