@@ -37,7 +37,7 @@ __all__ = ["FINE_DT", "actuator_pwm_states", "box_means", "fine_grid", "ramp_mea
            "rotor_wrench_units"]
 
 #: the fine grid step, s
-FINE_DT = 0.001
+FINE_DT = 0.002
 
 
 def fine_grid(t0: float, t1: float, dt: float = FINE_DT) -> np.ndarray:
@@ -47,13 +47,12 @@ def fine_grid(t0: float, t1: float, dt: float = FINE_DT) -> np.ndarray:
 
 @njit(cache=True)
 def _advance(w: np.ndarray, a: np.ndarray, held: np.ndarray, pwm_k: np.ndarray,
-             motors: np.ndarray, servos: np.ndarray, tau_m: float, tau_s: float,
+             motors: np.ndarray, servos: np.ndarray, em: float, es: float,
              h: float) -> None:
     """Motors and servos over ``h`` seconds with the command ``pwm_k`` held (exact
-    exponentials of eqs. 2.3.4-2.3.5, the servo rate limit applied to the step)."""
+    exponentials of eqs. 2.3.4-2.3.5: ``em``, ``es`` are exp(-h / tau); the servo rate
+    limit applied to the step)."""
     nm = motors.shape[0]
-    em = math.exp(-h / tau_m)
-    es = math.exp(-h / tau_s)
     for i in range(nm):
         wc = motor_speed_command(pwm_k[i], motors[i])
         w[i] = wc + (w[i] - wc) * em
@@ -72,6 +71,7 @@ def _simulate(t_cmd: np.ndarray, pwm: np.ndarray, t_f: np.ndarray, motors: np.nd
     from ``t_cmd[k] + delay``, also inside a grid step."""
     nm, ns = motors.shape[0], servos.shape[0]
     dt = t_f[1] - t_f[0]
+    em_dt, es_dt = math.exp(-dt / tau_m), math.exp(-dt / tau_s)
     k = 0
     while k + 1 < t_cmd.size and t_cmd[k + 1] + delay <= t_f[0]:
         k += 1
@@ -92,7 +92,12 @@ def _simulate(t_cmd: np.ndarray, pwm: np.ndarray, t_f: np.ndarray, motors: np.nd
             t_next = t_cmd[k + 1] + delay if k + 1 < t_cmd.size else np.inf
             stop = min(t_next, t_end)
             if stop > t:
-                _advance(w, a, held, pwm[k], motors, servos, tau_m, tau_s, stop - t)
+                h = stop - t
+                if abs(h - dt) < 1e-12:
+                    _advance(w, a, held, pwm[k], motors, servos, em_dt, es_dt, h)
+                else:
+                    _advance(w, a, held, pwm[k], motors, servos, math.exp(-h / tau_m),
+                             math.exp(-h / tau_s), h)
                 t = stop
             if t_next > t_end:
                 break
@@ -102,18 +107,22 @@ def _simulate(t_cmd: np.ndarray, pwm: np.ndarray, t_f: np.ndarray, motors: np.nd
 
 
 def actuator_pwm_states(arrays: PlantArrays, t_cmd: np.ndarray, pwm: np.ndarray,
-                        t_f: np.ndarray, tau_m: float, tau_s: float, delay: float = 0.0
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                        t_f: np.ndarray, tau_m: float, tau_s: float, delay: float = 0.0,
+                        with_pwm: bool = True
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Motor speeds, servo angles and every actuator's state in us on the grid ``t_f``.
 
     Returns ``(w (n, nm) rad/s, a (n, ns) rad, u (n, nm + ns) us)``; ``u`` is the steady
-    PWM that would hold each state (motors ``w / Kd + PWM_zero``, servos ``a / Ks + trim``).
+    PWM that would hold each state (motors ``w / Kd + PWM_zero``, servos ``a / Ks + trim``),
+    None without ``with_pwm``.
     """
     nm, ns = arrays.n_motors, arrays.n_servos
     w = np.empty((t_f.size, nm))
     a = np.empty((t_f.size, ns))
     _simulate(np.ascontiguousarray(t_cmd, float), np.ascontiguousarray(pwm, float), t_f,
               arrays.motors, arrays.servos, float(tau_m), float(tau_s), float(delay), w, a)
+    if not with_pwm:
+        return w, a, None
     m, s = arrays.motors, arrays.servos
     u = np.hstack([w / m[:, M_GAIN] + m[:, M_ZERO], a / s[:, S_GAIN] + s[:, S_TRIM]])
     return w, a, u
@@ -149,31 +158,49 @@ def rotor_wrench_units(arrays: PlantArrays, w: np.ndarray, a: np.ndarray) -> np.
     return out
 
 
-def _cumulative(t_f: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Running integrals of x and of (t - t_f[0]) x (trapezoid)."""
-    dt = t_f[1] - t_f[0]
-    s = (t_f - t_f[0])[:, None]
-    c0 = np.zeros_like(x)
-    c1 = np.zeros_like(x)
-    c0[1:] = np.cumsum(0.5 * (x[1:] + x[:-1]) * dt, axis=0)
-    sx = s * x
-    c1[1:] = np.cumsum(0.5 * (sx[1:] + sx[:-1]) * dt, axis=0)
-    return c0, c1
+@njit(cache=True)
+def _interval_integrals(t_f: np.ndarray, x: np.ndarray, edges: np.ndarray,
+                        d0: np.ndarray, d1: np.ndarray) -> None:
+    """Per interval k (``edges[k] .. edges[k + 1]``): the integral of ``x`` (linear between
+    grid points) into ``d0[k]`` and of (s - edges[k]) x into ``d1[k]``, in one pass."""
+    n_int = edges.size - 1
+    k = 0
+    while k < n_int and edges[k + 1] <= t_f[0]:
+        k += 1
+    for n in range(t_f.size - 1):
+        t0, t1 = t_f[n], t_f[n + 1]
+        u = max(t0, edges[0])
+        while k < n_int and u < t1:
+            v = min(t1, edges[k + 1])
+            if v > u:
+                h = v - u
+                fu, fv = (u - t0) / (t1 - t0), (v - t0) / (t1 - t0)
+                su = u - edges[k]
+                for c in range(x.shape[1]):
+                    xu = x[n, c] + (x[n + 1, c] - x[n, c]) * fu
+                    xv = x[n, c] + (x[n + 1, c] - x[n, c]) * fv
+                    d0[k, c] += 0.5 * h * (xu + xv)
+                    d1[k, c] += su * h * 0.5 * (xu + xv) + h * h * (xu + 2.0 * xv) / 6.0
+            if v >= edges[k + 1]:
+                k += 1
+            u = v
+        if k >= n_int:
+            break
 
 
-def _at(t_f: np.ndarray, c: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Running integrals at times ``t`` (linear between grid points)."""
-    pos = np.clip((t - t_f[0]) / (t_f[1] - t_f[0]), 0.0, t_f.size - 1.000001)
-    i = pos.astype(np.int64)
-    f = (pos - i)[:, None]
-    return c[i] * (1.0 - f) + c[i + 1] * f
+def _integrals(t_f: np.ndarray, x: np.ndarray, edges: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    d0 = np.zeros((edges.size - 1, x.shape[1]))
+    d1 = np.zeros_like(d0)
+    _interval_integrals(t_f, np.ascontiguousarray(x, dtype=np.float64),
+                        np.ascontiguousarray(edges, dtype=np.float64), d0, d1)
+    return d0, d1
 
 
 def box_means(t_f: np.ndarray, x: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Means of ``x`` over the intervals ``edges[k] .. edges[k + 1]``."""
-    c0, _ = _cumulative(t_f, x)
-    c = _at(t_f, c0, edges)
-    return (c[1:] - c[:-1]) / np.diff(edges)[:, None]
+    d0, _ = _integrals(t_f, x, edges)
+    return d0 / np.diff(edges)[:, None]
 
 
 def ramp_means(t_f: np.ndarray, x: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -181,11 +208,8 @@ def ramp_means(t_f: np.ndarray, x: np.ndarray, edges: np.ndarray) -> np.ndarray:
     difference of the interval means of its integral measures, ``(m[k+1] - m[k]) / T``
     with T the mean of the two interval lengths (weights rise over interval k, fall over
     k + 1)."""
-    c0, c1 = _cumulative(t_f, x)
-    s = edges - t_f[0]
-    a0, a1 = _at(t_f, c0, edges), _at(t_f, c1, edges)
-    d0, d1 = a0[1:] - a0[:-1], a1[1:] - a1[:-1]
-    T = np.diff(edges)
-    rise = (d1 - s[:-1, None] * d0) / T[:, None]          # int (s - t_k) x over interval k
-    fall = (s[1:, None] * d0 - d1) / T[:, None]           # int (t_k+1 - s) x over interval k
-    return (rise[:-1] + fall[1:]) / (0.5 * (T[:-1] + T[1:]))[:, None]
+    d0, d1 = _integrals(t_f, x, edges)
+    T = np.diff(edges)[:, None]
+    rise = d1 / T                       # int (s - t_k) x over interval k, over T_k
+    fall = (T * d0 - d1) / T            # int (t_k+1 - s) x over interval k, over T_k
+    return (rise[:-1] + fall[1:]) / (0.5 * (T[:-1] + T[1:]))

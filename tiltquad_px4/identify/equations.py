@@ -63,11 +63,12 @@ class LogEquations:
         self.t_rot = mid[self.rot_rows]
         self.t_acc = mid[self.acc_rows]
 
-    def states(self, tau_m: float, tau_s: float, delay: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def states(self, tau_m: float, tau_s: float, delay: float, with_pwm: bool = True
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Motor speeds, servo angles and actuator states in us on the fine grid."""
         d = self.data
-        return actuator_pwm_states(self.arrays, d.t_pwm, d.pwm, self.t_f, tau_m, tau_s, delay)
+        return actuator_pwm_states(self.arrays, d.t_pwm, d.pwm, self.t_f, tau_m, tau_s, delay,
+                                   with_pwm)
 
     def rot_regressors(self, x: np.ndarray) -> np.ndarray:
         """Fine-grid signals ``x`` under the rotational rows' weights."""
@@ -92,11 +93,16 @@ class LogEquations:
             u[:, : w.shape[1]] = (w * w - w0 * w0) / (2.0 * w0 * m[:, M_GAIN])
         return self.rot_regressors(u), self.acc_regressors(u)
 
+    def moment_regressors(self, tau_m: float, tau_s: float, delay: float) -> np.ndarray:
+        """The rotational rows' moment per unit KT (3) and reaction torque per unit KQ (3)."""
+        w, a, _ = self.states(tau_m, tau_s, delay, with_pwm=False)
+        return self.rot_regressors(rotor_wrench_units(self.arrays, w, a)[:, 3:])
+
     def wrench_regressors(self, tau_m: float, tau_s: float, delay: float
                           ) -> tuple[np.ndarray, np.ndarray]:
         """Unit-coefficient rotor force and moments (see
         :func:`~tiltquad_px4.identify.actuators.rotor_wrench_units`): (rotational rows,
         translational rows)."""
-        w, a, _ = self.states(tau_m, tau_s, delay)
+        w, a, _ = self.states(tau_m, tau_s, delay, with_pwm=False)
         units = rotor_wrench_units(self.arrays, w, a)
         return self.rot_regressors(units), self.acc_regressors(units)

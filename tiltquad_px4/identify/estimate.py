@@ -125,9 +125,10 @@ class _Stack:
     def axis_design(self, theta: np.ndarray) -> list[np.ndarray]:
         """Per axis: moment per unit KT, reaction torque per unit KQ, 1 (the rotational rows
         for lags ``theta`` = log tau_m, log tau_s, dead time)."""
-        w, _ = self.wrench(float(np.exp(theta[0])), float(np.exp(theta[1])), float(theta[2]))
+        w = np.vstack([e.moment_regressors(float(np.exp(theta[0])), float(np.exp(theta[1])),
+                                           float(theta[2])) for e in self.eqs])
         one = np.ones((w.shape[0], 1))
-        return [np.hstack([w[:, [3 + a, 6 + a]], one]) for a in range(3)]
+        return [np.hstack([w[:, [a, 3 + a]], one]) for a in range(3)]
 
 
 def _with_ones(x: np.ndarray) -> np.ndarray:
@@ -191,7 +192,8 @@ def _physical(stack: _Stack, fit: LagFit, mass: float
         beta = coef[:9].reshape(3, 3)
         return np.r_[kt, kt / beta[:, 0], kt * beta[:, 1] / beta[:, 0], np.exp(lag[:2]),
                      lag[2]]
-    w = 1.0 / np.maximum(jackknife(raw).se[4:7], 1e-30) ** 2
+    first = jackknife(raw)
+    w, spread_kq = _random_effects(first.value[4:7], first.se[4:7])
 
     def final(b: int | None) -> np.ndarray:
         r = raw(b)
@@ -202,7 +204,24 @@ def _physical(stack: _Stack, fit: LagFit, mass: float
     for a in range(3):
         vaf[f"{AXES[a]} moment"] = float(100 * (1 - (resid[a] ** 2).sum()
                                                 / _scale(stack.y_rot)[a]))
-    return jackknife(final), reps, vaf
+    spread = jackknife(final)
+    if spread_kq > spread.se[4]:          # the axes disagree beyond their own spread
+        h = (spread.hi[4] - spread.value[4]) * spread_kq / spread.se[4]
+        spread.se[4], spread.lo[4], spread.hi[4] = (spread_kq, spread.value[4] - h,
+                                                    spread.value[4] + h)
+    return spread, reps, vaf
+
+
+def _random_effects(values: np.ndarray, se: np.ndarray) -> tuple[np.ndarray, float]:
+    """Weights of a random-effects mean (DerSimonian-Laird) of per-axis estimates of one
+    quantity, and its standard error: when the axes disagree beyond their standard errors,
+    the disagreement counts as uncertainty of the mean."""
+    w0 = 1.0 / np.maximum(se, 1e-300) ** 2
+    mean = np.dot(w0, values) / w0.sum()
+    q = float(np.dot(w0, (values - mean) ** 2))
+    tau2 = max(0.0, (q - (values.size - 1)) / (w0.sum() - (w0 ** 2).sum() / w0.sum()))
+    w = 1.0 / (np.maximum(se, 1e-300) ** 2 + tau2)
+    return w, float(np.sqrt(1.0 / w.sum()))
 
 
 def _series(stack: _Stack, fit: LagFit) -> dict[str, np.ndarray]:
