@@ -19,7 +19,7 @@ from tiltquad_px4.errors import UserError
 from tiltquad_px4.formatting import text_table
 from tiltquad_px4.gnc.control import WEIGHT_SETS
 from tiltquad_px4.model.vehicle import load_vehicle
-from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
+from tiltquad_px4.sim.scenarios import BUILTIN, TOOL_SCENARIOS, load_scenario
 from tiltquad_px4.sim.simulator import CONTROLLERS, ESTIMATORS, TILT_COMPENSATION, SimConfig
 
 __all__ = ["add_live_options", "build_config", "cmd_run", "cmd_scenarios", "live_port",
@@ -105,7 +105,7 @@ def live_port(args: argparse.Namespace) -> int | None:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    for name in BUILTIN:
+    for name in BUILTIN + TOOL_SCENARIOS:
         sc = load_scenario(name)
         print(f"{name:32s} {sc.duration:5.0f} s  fig. {sc.figure:9s} {sc.description}")
     return 0
