@@ -51,6 +51,7 @@ nav:
       - PX4 SITL: guide/sitl.md
       - Companion: guide/companion.md
       - Flight logs: guide/log.md
+      - Identification: guide/identify.md
       - Python API: guide/python.md
   - File formats:
       - Vehicle TOML: formats/vehicle.md

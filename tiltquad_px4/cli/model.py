@@ -5,9 +5,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from typing import TYPE_CHECKING, Any
 
-from tiltquad_px4.cli import add_json_option, add_vehicle_option, command_group
+from tiltquad_px4.cli import (
+    add_json_option,
+    add_vehicle_option,
+    command_group,
+    output_file,
+    output_folder,
+    path_word,
+)
 from tiltquad_px4.formatting import text_table
 
 if TYPE_CHECKING:
@@ -35,6 +43,33 @@ def register(sub: Any) -> None:
     add_vehicle_option(p)
     add_json_option(p)
     p.set_defaults(func=cmd_linearize)
+    _register_identification(msub)
+
+
+def _register_identification(msub: Any) -> None:
+    """``model identify`` and ``model validate``."""
+    p = msub.add_parser("identify", help="identify the vehicle from flight logs: lags, KT, KQ, "
+                        "inertia, Bv rows; write a vehicle TOML")
+    p.add_argument("logs", nargs="+", type=path_word("a log file"), metavar="LOG",
+                   help="PX4 ULog, MAVLink tlog or tiltquad-px4 MCAP recording")
+    p.add_argument("--vehicle", type=path_word("a vehicle name or TOML file"), default="aliv3",
+                   metavar="BASE", help="the vehicle the logs are of: geometry, mass, motor "
+                   "and servo gains are taken from it (default aliv3)")
+    p.add_argument("--out", type=output_file, required=True, metavar="FILE.toml",
+                   help="the identified vehicle file to write")
+    p.add_argument("--report", type=output_folder, metavar="DIR", default=None,
+                   help="also write DIR/identification.json and PNG plots")
+    add_json_option(p)
+    p.set_defaults(func=cmd_identify)
+
+    p = msub.add_parser("validate", help="replay a log's actuator commands through the model: "
+                        "how well it predicts the angular rates and accelerations")
+    p.add_argument("log", type=path_word("a log file"), metavar="LOG")
+    add_vehicle_option(p)
+    p.add_argument("--out", type=output_folder, metavar="DIR", default=None,
+                   help="write DIR/validation.json and PNG plots")
+    add_json_option(p)
+    p.set_defaults(func=cmd_validate)
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
@@ -193,4 +228,41 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["register", "add_vehicle_option", "describe", "linear_json"]
+def cmd_identify(args: argparse.Namespace) -> int:
+    from tiltquad_px4.errors import UserError
+    from tiltquad_px4.identify.run import identify_logs, summary_table
+    from tiltquad_px4.model.vehicle import load_vehicle
+
+    base = load_vehicle(args.vehicle)
+    try:
+        ident = identify_logs(args.logs, base, args.out, args.report)
+    except UserError as exc:
+        where = f"{args.out}" + (f" or {args.report}" if args.report else "")
+        raise UserError(f"{exc}; nothing written to {where}") from None
+    if args.json:
+        print(json.dumps(ident.to_dict(), indent=2))
+    else:
+        print(f"identified {base.name} from {', '.join(ident.logs)} (95 % jackknife intervals)")
+        print(summary_table(ident, base))
+    print(f"wrote {args.out}" + (f" and {args.report}/" if args.report else ""),
+          file=sys.stderr)
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from tiltquad_px4.errors import UserError
+    from tiltquad_px4.identify.validate import validate_log, validation_table
+    from tiltquad_px4.model.vehicle import load_vehicle
+
+    vehicle = load_vehicle(args.vehicle)
+    try:
+        result = validate_log(args.log, vehicle, args.out)
+    except UserError as exc:
+        raise UserError(f"{exc}" + (f"; nothing written to {args.out}" if args.out else "")
+                        ) from None
+    print(json.dumps(result.to_dict(), indent=2) if args.json else validation_table(result))
+    return 0
+
+
+__all__ = ["register", "add_vehicle_option", "cmd_identify", "cmd_validate", "describe",
+           "linear_json"]

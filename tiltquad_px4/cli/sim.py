@@ -150,9 +150,9 @@ def live_port(args: argparse.Namespace) -> int | None:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from tiltquad_px4.sim.scenarios import BUILTIN, load_scenario
+    from tiltquad_px4.sim.scenarios import BUILTIN, TOOL_SCENARIOS, load_scenario
 
-    for name in BUILTIN:
+    for name in BUILTIN + TOOL_SCENARIOS:
         sc = load_scenario(name)
         print(f"{name:32s} {sc.duration:5.0f} s  fig. {sc.figure:9s} {sc.description}")
     return 0
