@@ -48,6 +48,7 @@ nav:
       - Controllers and estimators: guide/control.md
       - Simulator and demo: guide/sim.md
       - PX4 SITL: guide/sitl.md
+      - Companion and PX4: guide/companion-px4.md
       - Flight logs: guide/log.md
       - Python API: guide/python.md
   - File formats:

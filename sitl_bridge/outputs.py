@@ -4,7 +4,8 @@ Two eras:
 
 - **modern** (PX4 v1.14+, control allocation): ``controls[i]`` is the output of channel
   ``PWM_MAIN_FUNC<i+1>`` (SITL) or ``HIL_ACT_FUNC<i+1>`` (HITL).  Function 101..112 = Motor1..12
-  in 0..1, 201..215 = Servo1..15 in -1..1.  The map is read from the generated airframe file or
+  in 0..1, 201..215 = Servo1..15 in -1..1, 301..306 = Actuator Set 1..6 (servo 1..6 of a
+  companion-tilts airframe) in -1..1.  The map is read from the generated airframe file or
   given explicitly.
 - **legacy** (PX4 <= v1.13, mixer files): ``controls[i]`` is mixer output i;
   ``pwm_out_sim`` sends motors as (pwm-1000)/1000 in 0..1 and the others as (pwm-1500)/500 in
@@ -36,6 +37,8 @@ N_CONTROLS = 16
 #: PX4 output functions (src/lib/mixer_module/output_functions.yaml)
 FUNC_MOTOR1 = 101
 FUNC_SERVO1 = 201
+#: "Peripheral via Actuator Set 1": servo k of a companion-tilts airframe (-1..1)
+FUNC_ACTUATOR_SET1 = 301
 
 _PARAM_RE = re.compile(
     r"^\s*param\s+(?:set-default|set)\s+(?P<name>[A-Z0-9_]+)\s+(?P<value>\S+)")
@@ -147,6 +150,8 @@ class OutputMap:
                     a = func - FUNC_MOTOR1
                 elif FUNC_SERVO1 <= func < FUNC_SERVO1 + n_servos:
                     a = n_motors + func - FUNC_SERVO1
+                elif FUNC_ACTUATOR_SET1 <= func < FUNC_ACTUATOR_SET1 + n_servos:
+                    a = n_motors + func - FUNC_ACTUATOR_SET1
                 else:
                     continue
                 if channels[a] is not None:

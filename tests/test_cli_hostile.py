@@ -98,7 +98,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
     ("mixer", "generate"): Command(
         ("mixer", "generate", "--out", "{out}"),
         {"--vehicle": VEH, "--out": OUT, "--px4": CHOICE, "--layout": CHOICE,
-         "--mixer-name": TEXT, "--lateral-forces": FLAG}),
+         "--mixer-name": TEXT, "--lateral-forces": FLAG, "--companion-tilts": FLAG}),
     ("control", "design"): Command(
         ("control", "design"),
         {"--vehicle": VEH, "--weights": CHOICE, "--rate": Num(1, 1e4), "--ideal": FLAG,

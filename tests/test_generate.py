@@ -29,6 +29,10 @@ from tiltquad_px4.px4.mixer_file import SimpleMixer, pwm_exact, read_mixer_file
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
 R, P, Y, T = (0, 0), (0, 1), (0, 2), (0, 3)
+#: the generated SITL airframes (modern, legacy, companion tilts)
+SITL_AIRFRAMES = ("airframes/init.d-posix/airframes/14100_aliv3",
+                  "airframes/legacy/init.d-posix/airframes/14100_aliv3",
+                  "airframes/companion/init.d-posix/airframes/14101_aliv3_companion")
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +40,7 @@ def out(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("gen")
     generate("aliv3", d, px4="both", layout="main4+aux4")
     generate("aliv3", d, px4="legacy", layout="main8")
+    generate("aliv3", d, companion_tilts=True)
     return d
 
 
@@ -46,6 +51,7 @@ def gains(m: SimpleMixer) -> dict[tuple[int, int], float]:
 def test_committed_outputs_are_current_and_generation_is_deterministic(out, tmp_path):
     generate("aliv3", tmp_path, px4="both")
     generate("aliv3", tmp_path, px4="legacy", layout="main8")
+    generate("aliv3", tmp_path, companion_tilts=True)
     for d in ("mixers", "airframes"):
         cmp = filecmp.dircmp(out / d, tmp_path / d)
         assert not cmp.diff_files and not cmp.left_only and not cmp.right_only
@@ -306,10 +312,9 @@ def test_thrust_model_factor_fits_a_linear_motor(tmp_path):
 
 
 def test_only_sitl_airframes_turn_off_the_baro_ground_effect_dead_zone(out):
-    """The simulated barometer has no ground effect: both SITL airframes set PX4's dead zone
+    """The simulated barometer has no ground effect: the SITL airframes set PX4's dead zone
     to 0; hardware airframes keep PX4's default (real rotors do raise the pressure)."""
-    sitl = [out / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3",
-            out / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3"]
+    sitl = [out / rel for rel in SITL_AIRFRAMES]
     assert all(path.is_file() for path in sitl)
     for path in (out / "airframes").rglob("*"):
         if not path.is_file():
@@ -326,8 +331,7 @@ def test_sitl_airframes_tell_px4_the_simulated_gps_delay(out, tmp_path):
         return re.findall(r"^param (set|set-default) EKF2_GPS_DELAY (\S+)$", path.read_text(),
                           re.M)
 
-    sitl = [out / "airframes" / "init.d-posix" / "airframes" / "14100_aliv3",
-            out / "airframes" / "legacy" / "init.d-posix" / "airframes" / "14100_aliv3"]
+    sitl = [out / rel for rel in SITL_AIRFRAMES]
     for path in sitl:
         assert gps_delay(path) == [("set", "200")]            # aliv3.toml: delay = 0.2 s
     for path in (out / "airframes").rglob("*"):

@@ -111,6 +111,9 @@ def _add_generate(msub: Any) -> None:
                    help="legacy mixer base name, NAME.main.mix (default tilt_quad)")
     p.add_argument("--lateral-forces", action="store_true",
                    help="also hold the tilts' lateral forces Fx, Fy at zero in the allocation")
+    p.add_argument("--companion-tilts", action="store_true",
+                   help="instead: PX4 >= v1.14 airframes in which PX4 allocates the motors "
+                   "alone and the tilt servos are companion outputs (DIR/airframes/companion/)")
     p.set_defaults(func=cmd_generate)
 
 
@@ -298,7 +301,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_generate(args: argparse.Namespace) -> int:
     paths = generate(args.vehicle, args.out, px4=args.px4, layout=args.layout,
-                     mixer_name=args.mixer_name, lateral=args.lateral_forces)
+                     mixer_name=args.mixer_name, lateral=args.lateral_forces,
+                     companion_tilts=args.companion_tilts)
     for p in paths:
         print(p)
     return 0
