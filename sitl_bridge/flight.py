@@ -321,12 +321,14 @@ class _Watch:
 
 
 def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = None,
-        wall_timeout_s: float = 600.0, alive: Callable[[], bool] | None = None
-        ) -> FlightReport:
+        wall_timeout_s: float = 600.0, alive: Callable[[], bool] | None = None,
+        phase: Callable | None = None) -> FlightReport:
     """Fly ``maneuver`` with ``client``; returns the report (raises FlightError on failure).
 
     ``alive`` (optional) is polled whenever telemetry is read: False (PX4 or the bridge
-    died) fails at once, as does the wall-clock limit ``wall_timeout_s``.
+    died) fails at once, as does the wall-clock limit ``wall_timeout_s``. ``phase``
+    (optional, e.g. :class:`sitl_bridge.translation.TranslationPhase`) is flown instead of
+    the attitude steps, as ``phase(watch, report, progress)``.
     """
     say = progress or (lambda m: None)
     rep = FlightReport(maneuver.name, client.name)
@@ -334,7 +336,9 @@ def fly(client, maneuver: Maneuver, *, progress: Callable[[str], None] | None = 
     hover_thrust = _arm(w, maneuver, rep, say)
     _take_off(w, maneuver, rep, say)
     _hover(w, maneuver, rep, say)
-    if maneuver.steps:
+    if phase is not None:
+        phase(w, rep, say)
+    elif maneuver.steps:
         _offboard_steps(w, maneuver, hover_thrust, rep, say)
     say("landing")
     if not client.land():

@@ -27,8 +27,9 @@ class FlightThread:
     (``time.monotonic()``); ``say`` receives the flight's progress messages."""
 
     def __init__(self, client, maneuver: Maneuver, say: Callable[[str], None],
-                 wall_end: float) -> None:
+                 wall_end: float, phase: Callable | None = None) -> None:
         self.client, self.maneuver, self._say, self.wall_end = client, maneuver, say, wall_end
+        self.phase = phase                      # flown instead of the attitude steps
         self.connected = threading.Event()      # PX4's API link is up
         self.done = threading.Event()           # the flight ended (report or error)
         self.report: FlightReport | None = None
@@ -58,7 +59,7 @@ class FlightThread:
                                 alive=self._alive)
             self.connected.set()
             self.report = fly(self.client, self.maneuver, progress=self._progress,
-                              alive=self._alive,
+                              alive=self._alive, phase=self.phase,
                               wall_timeout_s=max(0.1, self.wall_end - time.monotonic()))
         except FlightError as exc:
             self.error = str(exc)

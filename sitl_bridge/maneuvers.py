@@ -16,6 +16,9 @@ coasting at 5 m/s.  So the attitude steps come as doublets of 1 s steps (the opp
 takes most of the speed out again), and between them and during the yaw manoeuvre the script
 stops the vehicle through small roll/pitch setpoints (``hold`` steps: a velocity loop).
 - ``flight-test``: attitude steps, then the yaw manoeuvre.
+- ``level-translation``: position steps of 2 m in x, 2 m in y and 2 m along the 45 deg
+  diagonal (out and back, 10 s each), first with the heading held, then at 90 deg yaw;
+  flown by :mod:`sitl_bridge.translation` (PX4 position set-points, or the companion).
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ from dataclasses import dataclass
 
 from tiltquad_px4.errors import UserError
 
-__all__ = ["MANEUVERS", "AttitudeStep", "Maneuver", "get_maneuver"]
+__all__ = ["LEVEL_TRANSLATION_STEPS", "MANEUVERS", "AttitudeStep", "Maneuver",
+           "TranslationStep", "get_maneuver"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,33 @@ class AttitudeStep:
 
 
 @dataclass(frozen=True)
+class TranslationStep:
+    """Hold a position set-point for ``duration_s``: north, east in m and yaw in deg, from
+    where and how the steps began."""
+
+    duration_s: float
+    north_m: float = 0.0
+    east_m: float = 0.0
+    yaw_deg: float = 0.0
+
+
+def _translation_steps(step_m: float = 2.0, hold_s: float = 10.0) -> tuple[TranslationStep, ...]:
+    d = step_m / 2 ** 0.5
+    out: list[TranslationStep] = []
+    for yaw in (0.0, 90.0):
+        if yaw:
+            out.append(TranslationStep(hold_s, 0.0, 0.0, yaw))    # turn, then the steps
+        for n, e in ((step_m, 0.0), (0.0, step_m), (d, d)):
+            out += [TranslationStep(hold_s, n, e, yaw), TranslationStep(hold_s, 0.0, 0.0, yaw)]
+    return tuple(out)
+
+
+#: the level-translation steps: x, y, diagonal (out and back), heading held, then a 90 deg
+#: turn and the same at 90 deg
+LEVEL_TRANSLATION_STEPS = _translation_steps()
+
+
+@dataclass(frozen=True)
 class Maneuver:
     """A scripted flight."""
 
@@ -50,11 +81,13 @@ class Maneuver:
     takeoff_alt_m: float = 2.0
     hover_s: float = 10.0
     settle_s: float = 3.0
+    translation: tuple[TranslationStep, ...] = ()   #: position steps instead of ``steps``
 
     @property
     def duration_s(self) -> float:
         """Simulated time of the hover, the steps and the settling (without take-off/land)."""
-        return self.hover_s + sum(s.duration_s for s in self.steps) + self.settle_s
+        return (self.hover_s + sum(s.duration_s for s in self.steps + self.translation)
+                + self.settle_s)
 
 
 _YAW = (AttitudeStep(3.0, yaw_deg=90.0, hold=True), AttitudeStep(3.0, yaw_deg=0.0, hold=True),
@@ -72,6 +105,9 @@ MANEUVERS: dict[str, Maneuver] = {
         Maneuver("attitude-steps", "hover, roll +10/-10 deg and back, pitch +10/-10 deg and "
                  "back, land", _ATT),
         Maneuver("flight-test", "hover, attitude steps, the yaw manoeuvre, land", _ATT + _YAW),
+        Maneuver("level-translation", "hover, 2 m position steps in x, y and diagonally, "
+                 "heading held and at 90 deg yaw, land", hover_s=5.0,
+                 translation=LEVEL_TRANSLATION_STEPS),
     )
 }
 

@@ -79,12 +79,19 @@ class RunOptions:
     keep_workdir: bool = False
     live_port: int | None = None    #: the bridge's --live server (None: none)
     report: bool = True
+    companion: bool = False         #: the companion-tilts airframe and the companion process
+    classic_only: bool = False      #: level-translation: the classic flight only
+    kill_companion_s: float | None = None   #: SIGKILL it this long after it engaged
+    leave_offboard_s: float | None = None   #: switch PX4 to Hold this long after it engaged
 
     def __post_init__(self) -> None:
         check_number("--timeout", self.timeout_s, above=0)
         if not 0 <= self.instance <= 9:
             raise UserError("--instance: 0..9 for 'sitl run'")
         self.bridge_config()
+        from sitl_bridge.translation_run import check_companion_options
+
+        check_companion_options(self)
 
     def bridge_config(self) -> BridgeConfig:
         """The bridge's parameters these options give: the bridge's own checks, made here
@@ -112,9 +119,15 @@ class RunOptions:
         if self.live_port is not None:
             words += ["--live", "--live-port", str(self.live_port)]
         for flag, on in (("--legacy", self.legacy), ("--no-netns", not self.netns),
-                         ("--keep-workdir", self.keep_workdir), ("--no-report", not self.report)):
+                         ("--keep-workdir", self.keep_workdir), ("--no-report", not self.report),
+                         ("--companion", self.companion),
+                         ("--no-companion", self.classic_only)):
             if on:
                 words.append(flag)
+        for option, number in (("--kill-companion-at", self.kill_companion_s),
+                               ("--leave-offboard-at", self.leave_offboard_s)):
+            if number is not None:
+                words += [option, repr(number)]
         return words
 
 
@@ -229,7 +242,7 @@ def pick_client(name: str, instance: int, say: Callable[[str], None]):
 
 
 def generated_airframe(vehicle: str, legacy: bool, build: px4run.Px4Build, folder: Path,
-                       say: Callable[[str], None]):
+                       say: Callable[[str], None], companion: bool = False):
     """No ``--airframe``: generate the SITL airframe (and, for PX4 <= v1.13, its 8-output
     main mixer) of ``vehicle`` for the build's PX4 generation into ``folder``.
 
@@ -239,15 +252,20 @@ def generated_airframe(vehicle: str, legacy: bool, build: px4run.Px4Build, folde
     """
     legacy_era = legacy or build.legacy
     era = "legacy" if legacy_era else "modern"
+    if companion and legacy_era:
+        raise UserError("--companion: needs PX4 >= v1.14 (Actuator Set outputs); this build "
+                        "is PX4 <= v1.13" if build.legacy else "--companion: not with --legacy")
     r = subprocess.run([sys.executable, "-m", "tiltquad_px4", "mixer", "generate",
                         "--vehicle", vehicle, "--out", str(folder), "--px4", era,
-                        "--layout", "main8"], capture_output=True, text=True)
+                        "--layout", "main8"] + (["--companion-tilts"] if companion else []),
+                       capture_output=True, text=True)
     if r.returncode != 0:
         why = (r.stderr.strip().splitlines() or [f"exit status {r.returncode}"])[-1]
         raise UserError(f"--vehicle {vehicle}: no SITL airframe generated "
                         f"({why.removeprefix('tiltquad-px4: error: ')})")
     files = [Path(line) for line in r.stdout.splitlines() if line.strip()]
-    frames = folder / "airframes" / ("legacy" if legacy_era else "") / "init.d-posix" / \
+    frames = folder / "airframes" / ("legacy" if legacy_era else
+                                     "companion" if companion else "") / "init.d-posix" / \
         "airframes"
     airframe = px4run.Airframe.read(next(f for f in files if f.parent == frames))
     mixers = tuple(f for f in files if f.suffix == ".mix")
@@ -301,6 +319,7 @@ class _Run:
         self.outcome = _Outcome("interrupted", "interrupted", 130)
         self.ulogs: list[tuple[Path, Path]] = []
         self.bridge_summary = None
+        self.phase = None                       # the level-translation phase, if any
 
     def left(self, until: float | None = None) -> float:
         """Wall seconds left until ``until`` (default: the end of the flight phase)."""
@@ -309,7 +328,8 @@ class _Run:
     def run(self) -> RunResult:
         if self.airframe is None:
             self.airframe, generated = generated_airframe(
-                self.opts.vehicle, self.opts.legacy, self.build, self.out / "airframe", self.say)
+                self.opts.vehicle, self.opts.legacy, self.build, self.out / "airframe", self.say,
+                self.opts.companion)
             self.mixers = self.mixers or generated
         work = Path(tempfile.mkdtemp(prefix="tiltquad-sitl-"))
         try:
@@ -362,10 +382,14 @@ class _Run:
     # -- flying -------------------------------------------------------------------------------
     def _fly(self) -> _Outcome:
         """Fly in a thread; end at once when PX4 or the bridge exits or time is up."""
-        self.client = pick_client(self.opts.client, self.opts.instance, self.say)
+        from sitl_bridge.translation_run import translation_phase
+
         m = self.maneuver
+        self.phase = translation_phase(self.opts, m, self.out)
+        self.client = pick_client("pymavlink" if self.phase else self.opts.client,
+                                  self.opts.instance, self.say)
         self.say(f"flight client: {self.client.name}; manoeuvre {m.name}: {m.description}")
-        flight = FlightThread(self.client, m, self.say, self.flight_end)
+        flight = FlightThread(self.client, m, self.say, self.flight_end, self.phase)
         flight.start()
         try:
             while not flight.done.wait(0.02):
@@ -405,6 +429,8 @@ class _Run:
     def _stop(self, work: Path) -> None:
         """Close the client, stop PX4 (SIGINT: it closes its log) and the bridge, within
         what is left of the wall-clock limit."""
+        if self.phase is not None and self.phase.companion is not None:
+            self.phase.companion.stop()
         if self.client is not None:
             self.client.close()
         if self.px4 is not None:
@@ -453,6 +479,11 @@ class _Run:
                 self.say(f"  PX4 console: {line}")
         report_dir = self._report()
         record = self._record(report_dir)
+        if self.phase is not None:
+            from sitl_bridge.translation_run import finish_translation
+
+            record["translation"] = finish_translation(self.phase, self.out, self.opts,
+                                                       self.say)
         path = self.out / RUN_NAME
         path.write_text(json.dumps(record, indent=2) + "\n")
         ulogs = [str(d) for _, d in self.ulogs]

@@ -166,6 +166,17 @@ def _add_run(ssub: Any) -> None:
     p.add_argument("--no-report", action="store_true",
                    help="do not write the flight report (DIR/report/: 'log report' of PX4's "
                         "ULog and our MCAP)")
+    p.add_argument("--companion", action="store_true",
+                   help="level-translation: only the flight with 'tiltquad-px4 companion' "
+                        "beside PX4 (companion-tilts airframe); default both flights")
+    p.add_argument("--no-companion", action="store_true",
+                   help="level-translation: only the classic flight (PX4 alone)")
+    p.add_argument("--kill-companion-at", type=number(0, above=True), default=None, metavar="S",
+                   help="with --companion: SIGKILL the companion S simulated seconds after "
+                        "it engaged OFFBOARD (safety test)")
+    p.add_argument("--leave-offboard-at", type=number(0, above=True), default=None, metavar="S",
+                   help="with --companion: switch PX4 to Hold S simulated seconds after the "
+                        "companion engaged OFFBOARD (safety test)")
     p.set_defaults(func=cmd_run)
 
 
@@ -296,10 +307,15 @@ def _run_options(args):
         plant_dt=args.plant_dt, stall_timeout_s=args.stall_timeout,
         channel_map=args.channel_map, legacy=args.legacy, netns=not args.no_netns,
         timeout_s=args.timeout, keep_workdir=args.keep_workdir, report=not args.no_report,
-        live_port=live_port(args))
+        live_port=live_port(args), companion=args.companion, classic_only=args.no_companion,
+        kill_companion_s=args.kill_companion_at, leave_offboard_s=args.leave_offboard_at)
 
 
 def cmd_run(args) -> int:
     from sitl_bridge.run import run_sitl
+    from sitl_bridge.translation_run import COMPANION_MANEUVER, run_level_translation
 
-    return run_sitl(_run_options(args), progress=_say).code
+    opts = _run_options(args)
+    if opts.maneuver == COMPANION_MANEUVER and not (opts.companion or opts.classic_only):
+        return run_level_translation(opts, progress=_say).code
+    return run_sitl(opts, progress=_say).code
