@@ -55,19 +55,16 @@ class TranslationStep:
     yaw_deg: float = 0.0
 
 
-def _translation_steps(step_m: float = 2.0, hold_s: float = 10.0) -> tuple[TranslationStep, ...]:
-    d = step_m / 2 ** 0.5
-    out: list[TranslationStep] = []
-    for yaw in (0.0, 90.0):
-        if yaw:
-            out.append(TranslationStep(hold_s, 0.0, 0.0, yaw))    # turn, then the steps
-        for n, e in ((step_m, 0.0), (0.0, step_m), (d, d)):
-            out += [TranslationStep(hold_s, n, e, yaw), TranslationStep(hold_s, 0.0, 0.0, yaw)]
-    return tuple(out)
+def _translation_steps() -> tuple[TranslationStep, ...]:
+    """The companion's own table of the steps (one table for both flights)."""
+    from tiltquad_px4.companion.setpoints import LEVEL_TRANSLATION
+
+    return tuple(TranslationStep(st.hold_s, st.dx, st.dy, st.dyaw_deg)
+                 for st in LEVEL_TRANSLATION)
 
 
-#: the level-translation steps: x, y, diagonal (out and back), heading held, then a 90 deg
-#: turn and the same at 90 deg
+#: the level-translation steps (``tiltquad_px4.companion.setpoints.LEVEL_TRANSLATION``): x, y,
+#: diagonal (out and back), heading held, then a 90 deg turn and the same at 90 deg
 LEVEL_TRANSLATION_STEPS = _translation_steps()
 
 

@@ -385,7 +385,7 @@ class _Run:
         from sitl_bridge.translation_run import translation_phase
 
         m = self.maneuver
-        self.phase = translation_phase(self.opts, m, self.out)
+        self.phase = translation_phase(self.opts, m, self.out, self.airframe.path)
         self.client = pick_client("pymavlink" if self.phase else self.opts.client,
                                   self.opts.instance, self.say)
         self.say(f"flight client: {self.client.name}; manoeuvre {m.name}: {m.description}")

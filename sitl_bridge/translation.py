@@ -38,9 +38,12 @@ MAV_FRAME_LOCAL_NED = 1
 
 
 def companion_link_url(instance: int) -> str:
-    """The companion's link to PX4 SITL instance ``instance``: PX4's GCS link (UDP
-    18570+i, 4 MB/s, ``px4-rc.mavlink``), which answers whoever sends to it."""
-    return f"udpout://127.0.0.1:{18570 + instance}"
+    """The companion's link to PX4 SITL instance ``instance``: PX4's GCS link
+    (``px4-rc.mavlink``: PX4 on UDP 18570+i, 4 MB/s), which sends to 127.0.0.1:14550 until
+    it hears from someone else (``mavlink_main.cpp``, ``init_udp``). Every instance sends
+    there: a companion run wants the private network namespace."""
+    del instance                        # the same port for every instance
+    return "udpin://127.0.0.1:14550"
 
 
 @dataclass

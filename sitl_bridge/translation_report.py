@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FlightFigures", "SETTLE_BAND_M", "StepFigures", "flight_figures",
+__all__ = ["companion_steps", "FlightFigures", "SETTLE_BAND_M", "StepFigures", "flight_figures",
            "translation_page", "write_comparison"]
 
 #: settling band around the target, m
@@ -70,6 +70,28 @@ def _truth(mcap: Path) -> dict[str, np.ndarray]:
     st, pwm = rec["/truth/state"], rec["/actuators/pwm"]
     return {"t": st["t"], "x": st["x"], "y": st["y"], "z": st["z"], "roll": st["roll"],
             "pitch": st["pitch"], "yaw": st["yaw"], "tp": pwm["t"], "servo": pwm["servo_us"]}
+
+
+def companion_steps(mcap: Path, engaged_s: float) -> list[dict]:
+    """The steps as the companion commanded them (its ``/reference``: constant stretches of
+    x, y, yaw), on PX4's clock: the companion's first active cycle is the moment the script
+    saw OFFBOARD (``engaged_s``), and both clocks run in real time."""
+    from tiltquad_px4.recording.reader import read_recording
+
+    rec = read_recording(mcap, ["/companion/state", "/reference"])
+    st, ref = rec["/companion/state"], rec["/reference"]
+    active = st["t"][st["state"] == 2]
+    if not active.size or not ref["t"].size:
+        return []
+    shift = engaged_s - float(active[0])
+    keys = ("x", "y", "z", "yaw")
+    change = np.flatnonzero(np.any([np.abs(np.diff(ref[k])) > 1e-6 for k in keys], axis=0))
+    starts = np.r_[0, change + 1]
+    ends = np.r_[change, ref["t"].size - 1]
+    return [{"step": k, "t_start": float(ref["t"][a]) + shift,
+             "t_end": float(ref["t"][b]) + shift, "north": float(ref["x"][a]),
+             "east": float(ref["y"][a]), "down": float(ref["z"][a]), "yaw": float(ref["yaw"][a])}
+            for k, (a, b) in enumerate(zip(starts, ends)) if ref["t"][b] - ref["t"][a] >= 1.0]
 
 
 def _step(tr: dict, est: np.ndarray, vehicle, k: int, st: dict, prev: np.ndarray,

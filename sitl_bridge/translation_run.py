@@ -6,6 +6,8 @@ each a whole ``sitl run`` in its own folder, and the page that puts them side by
 on PX4's GCS link (:func:`sitl_bridge.translation.companion_link_url`). ``DIR/translation.json``
 and ``DIR/translation.html`` compare them (:mod:`sitl_bridge.translation_report`).
 ``--companion`` flies the companion flight alone into DIR, ``--no-companion`` the classic one.
+A companion flight runs in real time (``--speed 1`` unless given): the companion keeps time
+by its own clock.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from pathlib import Path
 from tiltquad_px4.errors import UserError
 
 __all__ = ["COMPANION_MANEUVER", "check_companion_options", "finish_translation",
-           "run_level_translation", "translation_phase"]
+           "px4_servo_names", "real_time_for_companion", "run_level_translation",
+           "translation_phase"]
 
 #: the manoeuvre the companion flies (its own table of the same steps)
 COMPANION_MANEUVER = "level-translation"
@@ -46,9 +49,30 @@ def check_companion_options(opts) -> None:
                             f"got {value}")
 
 
-def translation_phase(opts, maneuver, out: Path):
+def real_time_for_companion(opts):
+    """The options with ``--speed 1`` for a companion flight that gave none: the companion
+    keeps time by its own clock (as on a vehicle), so the simulation must run in real time."""
+    return replace(opts, speed=1.0) if opts.companion and opts.speed == 0 else opts
+
+
+def px4_servo_names(airframe: Path, vehicle: str) -> list[str]:
+    """The vehicle's servos that ``airframe`` gives Servo functions (201 + k = servo k): PX4
+    keeps them, the companion leaves them alone (``--px4-servos``)."""
+    import re
+
+    from sitl_bridge.outputs import FUNC_SERVO1, read_airframe
+    from tiltquad_px4.model.vehicle import load_vehicle
+
+    servos = [s.name for s in load_vehicle(vehicle).servos]
+    funcs = re.findall(r"(?m)^\s*param\s+set(?:-default)?\s+PWM_MAIN_FUNC\d+\s+(\d+)",
+                       read_airframe(airframe))
+    return [servos[int(f) - FUNC_SERVO1] for f in funcs
+            if 0 <= int(f) - FUNC_SERVO1 < len(servos)]
+
+
+def translation_phase(opts, maneuver, out: Path, airframe: Path | None = None):
     """The :class:`~sitl_bridge.translation.TranslationPhase` of ``maneuver`` (None when it
-    has no position steps)."""
+    has no position steps); the companion leaves the servos ``airframe`` gives PX4."""
     if not maneuver.translation:
         return None
     from sitl_bridge.translation import CompanionProcess, TranslationPhase, companion_link_url
@@ -60,6 +84,8 @@ def translation_phase(opts, maneuver, out: Path):
                 "--connect", companion_link_url(opts.instance), "--vehicle", opts.vehicle,
                 "--maneuver", COMPANION_MANEUVER, "--engage",
                 "--record", str(out / "companion.mcap"), "--duration", repr(total)]
+        keep = px4_servo_names(airframe, opts.vehicle) if airframe is not None else []
+        argv += ["--px4-servos", ",".join(keep)] if keep else []
         companion = CompanionProcess(argv, out / "companion.log")
     return TranslationPhase(maneuver.translation, companion, opts.kill_companion_s,
                             opts.leave_offboard_s)
@@ -71,6 +97,14 @@ def finish_translation(phase, out: Path, opts, say: Callable[[str], None]) -> di
     from sitl_bridge.translation_report import flight_figures, write_comparison
     from tiltquad_px4.model.vehicle import load_vehicle
 
+    comp = out / "companion.mcap"
+    if phase.companion is not None and comp.exists() and "engaged" in phase.log.events:
+        from sitl_bridge.translation_report import companion_steps
+
+        steps = companion_steps(comp, phase.log.events["engaged"])
+        if steps:                       # what the companion commanded, not the plan
+            phase.log.steps = steps
+            phase.log.events["steps_from"] = comp.name
     phase.log.write(out / "translation-log.json")
     mcap = out / "bridge.mcap"
     if not phase.log.steps or not mcap.exists():
@@ -102,8 +136,9 @@ def run_level_translation(opts, progress: Callable[[str], None] | None = None):
     results, flights = {}, {}
     for mode in ("classic", "companion"):
         say(f"level translation, {mode} flight, into {out / mode}")
-        sub = replace(opts, out=str(out / mode), companion=mode == "companion",
-                      classic_only=mode == "classic")
+        sub = real_time_for_companion(replace(opts, out=str(out / mode),
+                                              companion=mode == "companion",
+                                              classic_only=mode == "classic"))
         results[mode] = r = run_sitl(sub, progress=say)
         tr = (r.record or {}).get("translation")
         if tr and Path(tr["file"]).exists():

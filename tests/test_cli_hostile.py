@@ -134,7 +134,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         {"--connect": TEXT, "--vehicle": VEH, "--maneuver": CHOICE, "--waypoints": IN,
          "--forward-setpoints": FLAG, "--gcs": TEXT, "--rate": Num(1, 1000),
          "--max-lateral-force": Num(0), "--duration": Num(0, tried=1.0), "--engage": FLAG,
-         "--record": OUT, "--mocap": TEXT},
+         "--record": OUT, "--mocap": TEXT, "--px4-servos": TEXT},
         examples=6, seconds=10.0, drop={"--waypoints": ("--maneuver", "hover"),
                                         "--forward-setpoints": ("--maneuver", "hover")}),
     ("demo",): Command(("demo", "--out", "{out}"),

@@ -54,6 +54,10 @@ def register(sub: Any) -> None:
                         "commands, blend, state")
     p.add_argument("--mocap", metavar="SPEC",
                    help="forward motion-capture poses to PX4 as ODOMETRY (pose source SPEC)")
+    p.add_argument("--px4-servos", metavar="NAME[,NAME...]", default="",
+                   help="tilt servos PX4 keeps (its airframe's Servo outputs, e.g. theta2,theta4 "
+                        "of the ALIV3's --companion-tilts airframe): their share of the force "
+                        "goes to the core (default: none, the companion drives every servo)")
     p.set_defaults(func=cmd_companion)
 
 
@@ -90,8 +94,14 @@ def cmd_companion(args: argparse.Namespace) -> int:
     source = _source(args)
     force = safe_lateral_force(vehicle) if args.max_lateral_force is None \
         else args.max_lateral_force
+    px4_servos = tuple(n.strip() for n in args.px4_servos.split(",") if n.strip())
+    unknown = [n for n in px4_servos if n not in [s.name for s in vehicle.servos]]
+    if unknown:
+        raise UserError(f"--px4-servos: vehicle {vehicle.name} has no servo {unknown[0]!r} "
+                        f"(its servos: {', '.join(s.name for s in vehicle.servos)})")
     cfg = CompanionConfig(endpoint, args.rate, force, args.duration, args.engage,
-                          None if args.record is None else str(args.record), gcs, args.mocap)
+                          None if args.record is None else str(args.record), gcs, args.mocap,
+                          px4_servos)
     stop = threading.Event()
 
     def on_signal(signum, frame) -> None:

@@ -313,9 +313,13 @@ def _run_options(args):
 
 def cmd_run(args) -> int:
     from sitl_bridge.run import run_sitl
-    from sitl_bridge.translation_run import COMPANION_MANEUVER, run_level_translation
+    from sitl_bridge.translation_run import (
+        COMPANION_MANEUVER,
+        real_time_for_companion,
+        run_level_translation,
+    )
 
     opts = _run_options(args)
     if opts.maneuver == COMPANION_MANEUVER and not (opts.companion or opts.classic_only):
         return run_level_translation(opts, progress=_say).code
-    return run_sitl(opts, progress=_say).code
+    return run_sitl(real_time_for_companion(opts), progress=_say).code

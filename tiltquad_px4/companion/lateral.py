@@ -80,8 +80,12 @@ class ServoForceMap:
     rate: np.ndarray          #: rad/s
 
     @classmethod
-    def of(cls, vehicle: Vehicle, linear_model=None) -> ServoForceMap:
-        """From the vehicle's hover effectiveness (``model.linear.linearize``)."""
+    def of(cls, vehicle: Vehicle, linear_model=None,
+           px4_servos: tuple[str, ...] = ()) -> ServoForceMap:
+        """From the vehicle's hover effectiveness (``model.linear.linearize``); the servos
+        named in ``px4_servos`` are PX4's (its airframe's Servo outputs, e.g. the ALIV3's yaw
+        servos in a ``--companion-tilts`` airframe): their columns are left out, so the force
+        they would give goes to the core."""
         if linear_model is None:
             from tiltquad_px4.model.linear import linearize
 
@@ -91,9 +95,14 @@ class ServoForceMap:
         if gains.size == 0:
             raise UserError(f"vehicle {vehicle.name}: no tilt servos for the companion")
         m = np.asarray(linear_model.effectiveness, float)[3:5, nm:] / gains[None, :]
-        if np.linalg.matrix_rank(m / max(float(np.abs(m).max()), 1e-300), tol=1e-6) < 2:
+        names = [s.name for s in vehicle.servos]
+        m[:, [names.index(n) for n in px4_servos]] = 0.0
+        if np.linalg.matrix_rank(m / max(float(np.abs(m).max()), 1e-300), tol=1e-6) < \
+                (1 if px4_servos else 2):
             raise UserError(f"vehicle {vehicle.name}: its tilt servos cannot make both body "
-                            "Fx and Fy at hover (the companion needs both)")
+                            "Fx and Fy at hover (the companion needs both)" if not px4_servos
+                            else f"vehicle {vehicle.name}: without {', '.join(px4_servos)} "
+                            "no tilt servo makes a lateral force")
         lims = np.array([servo_angle_limits(s) for s in vehicle.servos], float)
         rate = np.array([s.rate_limit for s in vehicle.servos], float)
         return cls(m, np.linalg.pinv(m), lims[:, 0], lims[:, 1], rate)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tiltquad_px4.companion.connection import Endpoint
-from tiltquad_px4.companion.lateral import LateralLaw, LateralOutput, Setpoint
+from tiltquad_px4.companion.lateral import LateralLaw, LateralOutput, ServoForceMap, Setpoint
 from tiltquad_px4.companion.px4_link import Estimate, Px4Link, Px4Tracker
 from tiltquad_px4.companion.safety import STATES, Safety
 from tiltquad_px4.companion.servo_map import actuator_set_value
@@ -34,6 +34,7 @@ class CompanionConfig:
     record_path: str | None = None
     gcs: Endpoint | None = None
     mocap: str | None = None
+    px4_servos: tuple[str, ...] = ()    #: servos PX4 keeps (--px4-servos)
 
 
 @dataclass
@@ -66,7 +67,8 @@ class _Loop:
     def __init__(self, vehicle, cfg: CompanionConfig, source, say: Callable[[str], None],
                  recorder) -> None:
         self.cfg, self.source, self.say, self.rec = cfg, source, say, recorder
-        self.law = LateralLaw(vehicle, cfg.max_lateral_force)
+        self.law = LateralLaw(vehicle, cfg.max_lateral_force, servo_map=ServoForceMap.of(
+            vehicle, px4_servos=cfg.px4_servos) if cfg.px4_servos else None)
         self.trim = [actuator_set_value(s, 0.0) for s in vehicle.servos]
         self.link = Px4Link(cfg.connect)
         self.gcs = Px4Link(cfg.gcs) if cfg.gcs is not None else None
@@ -119,7 +121,9 @@ class _Loop:
             res.active_cycles += 1
             res.servo_limited_cycles += int(out.servo_limited)
         else:
-            if self.origin is not None:
+            # a new engagement (PX4 left OFFBOARD or disarmed) starts the set-points again;
+            # a gap in PX4's telemetry only pauses them (trim meanwhile, same origin)
+            if self.origin is not None and not (tr.armed and tr.offboard):
                 self.origin = None
                 self.law.reset()
             if act.stream_setpoints:
