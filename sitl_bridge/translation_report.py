@@ -72,13 +72,30 @@ def _truth(mcap: Path) -> dict[str, np.ndarray]:
             "pitch": st["pitch"], "yaw": st["yaw"], "tp": pwm["t"], "servo": pwm["servo_us"]}
 
 
-def companion_steps(mcap: Path, engaged_s: float) -> list[dict]:
+def _clock_shift(est_c: dict, samples: np.ndarray, t_c: float, guess: float) -> float:
+    """PX4's time minus the companion's at the companion's time ``t_c``: the shift that
+    lays the estimate the companion received (``/estimate/state``) over the one the script
+    logged, within 15 s of ``guess`` (the clocks drift apart when the simulation falls
+    behind real time)."""
+    sel = (est_c["t"] > t_c - 3.0) & (est_c["t"] < t_c + 3.0)
+    if np.count_nonzero(sel) < 20:
+        return guess
+    tc, xc, yc = est_c["t"][sel], est_c["x"][sel], est_c["y"][sel]
+    shifts = guess + np.arange(-15.0, 15.0, 0.02)
+    cost = [np.mean((np.interp(tc + d, samples[:, 0], samples[:, 1]) - xc) ** 2
+                    + (np.interp(tc + d, samples[:, 0], samples[:, 2]) - yc) ** 2)
+            for d in shifts]
+    return float(shifts[int(np.argmin(cost))])
+
+
+def companion_steps(mcap: Path, engaged_s: float, samples: np.ndarray) -> list[dict]:
     """The steps as the companion commanded them (its ``/reference``: constant stretches of
-    x, y, yaw), on PX4's clock: the companion's first active cycle is the moment the script
-    saw OFFBOARD (``engaged_s``), and both clocks run in real time."""
+    x, y, yaw), on PX4's clock: its first active cycle is the moment the script saw OFFBOARD
+    (``engaged_s``), and each step's start is placed by :func:`_clock_shift` against the
+    script's ``samples`` (t, north, east, ...)."""
     from tiltquad_px4.recording.reader import read_recording
 
-    rec = read_recording(mcap, ["/companion/state", "/reference"])
+    rec = read_recording(mcap, ["/companion/state", "/reference", "/estimate/state"])
     st, ref = rec["/companion/state"], rec["/reference"]
     active = st["t"][st["state"] == 2]
     if not active.size or not ref["t"].size:
@@ -86,12 +103,17 @@ def companion_steps(mcap: Path, engaged_s: float) -> list[dict]:
     shift = engaged_s - float(active[0])
     keys = ("x", "y", "z", "yaw")
     change = np.flatnonzero(np.any([np.abs(np.diff(ref[k])) > 1e-6 for k in keys], axis=0))
-    starts = np.r_[0, change + 1]
-    ends = np.r_[change, ref["t"].size - 1]
-    return [{"step": k, "t_start": float(ref["t"][a]) + shift,
-             "t_end": float(ref["t"][b]) + shift, "north": float(ref["x"][a]),
-             "east": float(ref["y"][a]), "down": float(ref["z"][a]), "yaw": float(ref["yaw"][a])}
-            for k, (a, b) in enumerate(zip(starts, ends)) if ref["t"][b] - ref["t"][a] >= 1.0]
+    starts, out = np.r_[0, change + 1], []
+    for k, a in enumerate(starts):
+        shift = _clock_shift(rec["/estimate/state"], samples, float(ref["t"][a]), shift) \
+            if k else shift
+        out.append({"step": k, "t_start": float(ref["t"][a]) + shift,
+                    "north": float(ref["x"][a]), "east": float(ref["y"][a]),
+                    "down": float(ref["z"][a]), "yaw": float(ref["yaw"][a])})
+    for this, nxt in zip(out, out[1:]):
+        this["t_end"] = nxt["t_start"]
+    out[-1]["t_end"] = float(ref["t"][-1]) + shift
+    return [s for s in out if s["t_end"] - s["t_start"] >= 1.0]
 
 
 def _step(tr: dict, est: np.ndarray, vehicle, k: int, st: dict, prev: np.ndarray,

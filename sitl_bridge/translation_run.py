@@ -99,9 +99,12 @@ def finish_translation(phase, out: Path, opts, say: Callable[[str], None]) -> di
 
     comp = out / "companion.mcap"
     if phase.companion is not None and comp.exists() and "engaged" in phase.log.events:
+        import numpy as np
+
         from sitl_bridge.translation_report import companion_steps
 
-        steps = companion_steps(comp, phase.log.events["engaged"])
+        steps = companion_steps(comp, phase.log.events["engaged"],
+                                np.array(phase.log.samples, float))
         if steps:                       # what the companion commanded, not the plan
             phase.log.steps = steps
             phase.log.events["steps_from"] = comp.name

@@ -1,7 +1,7 @@
 """The companion's safety against real PX4 SITL (``TILTQUAD_PX4_BUILD`` = a PX4 >= v1.14
 build folder, e.g. PX4-Autopilot/build/px4_sitl_default; skipped without it).
 
-- SIGKILL the companion 1.5 s into the 2 m y step (the servos deflected to move the vehicle
+- SIGKILL the companion 2 s into the 2 m y step (the servos deflected to move the vehicle
   sideways): PX4 declares offboard loss after COM_OF_LOSS_T and holds (COM_OBL_RC_ACT 5);
   the vehicle stays within 2 m of where it was and never tilts beyond 30 deg, the servos keep
   their last value while armed (Actuator Set outputs, ``FunctionActuatorSet.hpp``) and are at
@@ -40,7 +40,7 @@ def _fly(out: Path, *extra: str) -> dict:
 
 
 def test_killing_the_companion_mid_translation_leaves_px4_holding(tmp_path):
-    f = _fly(tmp_path / "kill", "--kill-companion-at", repr(Y_STEP_S + 1.5))
+    f = _fly(tmp_path / "kill", "--kill-companion-at", repr(Y_STEP_S + 2.0))
     assert f["event"] == "killed" and f["observed_s"] >= 10.0
     deflected = [abs(u - TRIM_US) for u in f["servo_us_at_event"][:2]]   # phi2, phi4
     assert min(deflected) >= 20.0, f            # killed while the servos pushed sideways
@@ -50,7 +50,7 @@ def test_killing_the_companion_mid_translation_leaves_px4_holding(tmp_path):
 
 
 def test_px4_leaving_offboard_returns_the_servos_to_trim(tmp_path):
-    f = _fly(tmp_path / "leave", "--leave-offboard-at", repr(Y_STEP_S + 1.5))
+    f = _fly(tmp_path / "leave", "--leave-offboard-at", repr(Y_STEP_S + 2.0))
     assert f["event"] == "left_offboard"
     assert min(abs(u - TRIM_US) for u in f["servo_us_at_event"][:2]) >= 20.0, f
     assert f["servo_trim_after_s"] is not None and f["servo_trim_after_s"] <= 1.0, f

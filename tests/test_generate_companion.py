@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 from sitl_bridge.outputs import OutputMap
+from tests.test_generate import px4_custom_mix
 from tiltquad_px4.model.allocation import allocate
 from tiltquad_px4.model.linear import linearize
 from tiltquad_px4.model.vehicle import load_vehicle
@@ -110,36 +111,17 @@ def test_the_motors_alone_cannot_yaw_aliv3_because_opposite_rotors_counter_rotat
     assert [a.actuator_names[i] for i in yaw_servos(a)] == ["theta2", "theta4"]
 
 
-def _custom_effectiveness(p: dict[str, float]) -> np.ndarray:
-    """PX4's Custom (CA_AIRFRAME 9) matrix from the parameters (km disabled)."""
-    cols = []
-    for k in range(int(p["CA_ROTOR_COUNT"])):
-        pos = np.array([p[f"CA_ROTOR{k}_P{x}"] for x in "XYZ"])
-        ax = np.array([p[f"CA_ROTOR{k}_A{x}"] for x in "XYZ"])
-        ax = ax / np.linalg.norm(ax)
-        ct = p[f"CA_ROTOR{k}_CT"]
-        cols.append(np.r_[ct * np.cross(pos, ax), ct * ax])
-    for j in range(int(p["CA_SV_CS_COUNT"])):
-        cols.append(np.r_[[p[f"CA_SV_CS{j}_TRQ_{x}"] for x in "RPY"], 0.0, 0.0, 0.0])
-    return np.array(cols).T
-
-
 def test_px4s_allocation_from_the_parameters_flies_the_model(files):
     p = files["init.d"]
     assert p["CA_AIRFRAME"] == 9
-    mix = np.linalg.pinv(_custom_effectiveness(p))
-    mix[:, 3:6] /= np.mean(np.abs(mix[:4, 5]))
-    mix[np.abs(mix) < 1e-3] = 0.0
+    mix = px4_custom_mix(p)         # rows: motors, then surface k = servo k (vehicle order)
     assert np.all(mix[4:6] == 0), "PX4 must not use the companion's servos"
     v = load_vehicle("aliv3")
     a = allocate(v)
     model = a.effectiveness.copy()                   # per PX4 unit: motors 0..1, servos -1..1
     thr = p["THR_MDL_FAC"] * 2 * np.mean((a.trim_pwm[:4] - 1000) / 1000) + 1 - p["THR_MDL_FAC"]
     model[:, :4] /= thr                              # per unit thrust set-point at hover
-    order = [0, 1, 2, 3, 6, 7]                       # PX4's: motors, then surfaces 2, 3
-    cs = np.zeros((8, 6))
-    cs[order[:4]], cs[6], cs[7] = mix[:4], mix[6], mix[7]
-    w = model @ cs
+    w = model @ mix
     roll, pitch, yaw = w[:, 0], w[:, 1], w[:, 2]
     assert roll[0] > 0 and abs(roll[1]) < 1e-9 and abs(roll[2]) < 0.1 * roll[0]
     assert pitch[1] > 0 and abs(pitch[0]) < 1e-9

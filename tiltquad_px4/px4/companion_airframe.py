@@ -43,7 +43,6 @@ from tiltquad_px4.px4.generate import (
     INT32,
     MODERN_AUTOSTART,
     REAL32,
-    SITL_ONLY_MODERN,
     HoverThrust,
     Param,
     VehicleSource,
@@ -54,9 +53,9 @@ from tiltquad_px4.px4.generate import (
     hover_thrust,
     matrix_lines,
     modern_config,
+    modern_tail_lines,
     param_lines,
     servo_role,
-    sitl_gps_delay_ms,
     source_lines,
 )
 
@@ -377,17 +376,7 @@ def companion_airframe_text(v: Vehicle, src: VehicleSource, cc: CompanionConfig,
     lines += param_lines(cc.params_tune)
     lines += ["", "# Offboard loss: hold position (see the header)"]
     lines += param_lines(cc.params_safety)
-    if sitl:
-        lines += ["", "# SITL only (see the header)"]
-        lines += param_lines(SITL_ONLY_MODERN)
-        lines += [f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}"]
-    lines += ["", "# Outputs"]
-    if sitl:
-        lines += param_lines(tuple(p for p in cc.params_out if "FUNC" in p.name))
-    else:
-        lines += param_lines(cc.params_out)
-        lines += ["", "# HITL outputs"]
-        lines += param_lines(cc.params_hil)
+    lines += modern_tail_lines(v, cc.params_out, cc.params_hil, sitl)
     return "\n".join(lines) + "\n"
 
 

@@ -722,18 +722,23 @@ def modern_airframe_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, comma
     lines += param_lines(mc.params_ca)
     lines += ["", "# Flight parameters (see the header)"]
     lines += param_lines(mc.params_tune)
+    lines += modern_tail_lines(v, mc.params_out, mc.params_hil, sitl)
+    return "\n".join(lines) + "\n"
+
+
+def modern_tail_lines(v: Vehicle, params_out: tuple[Param, ...], params_hil: tuple[Param, ...],
+                      sitl: bool) -> list[str]:
+    """The end of a modern airframe: the SITL-only estimator settings (SITL), the outputs
+    (SITL: the functions only) and the HITL outputs (hardware)."""
+    lines: list[str] = []
     if sitl:
         lines += ["", "# SITL only (see the header)"]
         lines += param_lines(SITL_ONLY_MODERN)
         lines += [f"param set EKF2_GPS_DELAY {sitl_gps_delay_ms(v)}"]
     lines += ["", "# Outputs"]
     if sitl:
-        lines += param_lines(tuple(p for p in mc.params_out if "FUNC" in p.name))
-    else:
-        lines += param_lines(mc.params_out)
-        lines += ["", "# HITL outputs"]
-        lines += param_lines(mc.params_hil)
-    return "\n".join(lines) + "\n"
+        return lines + param_lines(tuple(p for p in params_out if "FUNC" in p.name))
+    return lines + param_lines(params_out) + ["", "# HITL outputs"] + param_lines(params_hil)
 
 
 def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str) -> str:
