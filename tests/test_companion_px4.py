@@ -45,7 +45,11 @@ def test_killing_the_companion_mid_translation_leaves_px4_holding(tmp_path):
     deflected = [abs(u - TRIM_US) for u in f["servo_us_at_event"][:2]]   # phi2, phi4
     assert min(deflected) >= 20.0, f            # killed while the servos pushed sideways
     assert f["max_distance_m"] <= 2.0 and f["max_tilt_deg"] <= 30.0, f
-    assert f["servo_us_end_of_watch"][:2] == pytest.approx(f["servo_us_at_event"][:2], abs=2)
+    # PX4 keeps the last DO_SET_ACTUATOR value (the companion's last commands of the
+    # cycle it was killed in may still arrive: a few us)
+    held = f["servo_us_end_of_watch"][:2]
+    assert held == pytest.approx(f["servo_us_at_event"][:2], abs=5)
+    assert min(abs(u - TRIM_US) for u in held) >= 20.0, f
     assert f["servo_us_last"] == pytest.approx([TRIM_US] * 4, abs=2)
 
 
