@@ -197,8 +197,8 @@ def _summary(steps: list[StepFigures]) -> dict:
 def _safety(tr: dict, events: dict, vehicle) -> dict:
     """After a SIGKILL of the companion or PX4 leaving OFFBOARD, until the script stopped
     watching (``offboard_done``): how far the vehicle went from where it was and the largest
-    tilt; over the rest of the recording (landing, disarm): when the servos were back at
-    their trim (within 5 us)."""
+    tilt; over the rest of the recording (landing, disarm): when the companion's servos
+    (``events["companion_servos"]``, default all) were back at their trim (within 5 us)."""
     key = "killed" if "killed" in events else "left_offboard" if "left_offboard" in events \
         else None
     if key is None:
@@ -209,15 +209,19 @@ def _safety(tr: dict, events: dict, vehicle) -> dict:
     p = np.vstack([tr[k][m] for k in ("x", "y", "z")]).T
     tilt = np.degrees(np.arccos(np.clip(np.cos(tr["roll"]) * np.cos(tr["pitch"]), -1, 1)))
     servo, tp = tr["servo"], tr["tp"]
-    trims = np.array([s.pwm_trim for s in vehicle.servos])
+    names = [s.name for s in vehicle.servos]
+    mine = [names.index(n) for n in events.get("companion_servos", names)]
+    trims = np.array([s.pwm_trim for s in vehicle.servos])[mine]
     after = tp >= t0
-    back = np.flatnonzero(np.all(np.abs(servo[after] - trims) <= 5.0, axis=1))
+    back = np.flatnonzero(np.all(np.abs(servo[after][:, mine] - trims) <= 5.0, axis=1))
     held = servo[min(np.searchsorted(tp, t1), len(tp) - 1)]
     return {"event": key, "t_s": t0, "observed_s": float(t1 - t0),
             "max_distance_m": float(np.max(np.linalg.norm(p - p0, axis=1))),
             "max_tilt_deg": float(np.max(tilt[m])),
             "max_tilt_whole_flight_deg": float(np.max(tilt)),
             "servo_us_at_event": servo[min(np.searchsorted(tp, t0), len(tp) - 1)].tolist(),
+            "servo_us_after_0_5_s": servo[min(np.searchsorted(tp, t0 + 0.5),
+                                              len(tp) - 1)].tolist(),
             "servo_us_end_of_watch": held.tolist(), "servo_us_last": servo[-1].tolist(),
             "servo_trim_after_s": float(tp[after][back[0]] - t0) if back.size else None}
 

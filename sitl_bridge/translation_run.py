@@ -87,8 +87,14 @@ def translation_phase(opts, maneuver, out: Path, airframe: Path | None = None):
         keep = px4_servo_names(airframe, opts.vehicle) if airframe is not None else []
         argv += ["--px4-servos", ",".join(keep)] if keep else []
         companion = CompanionProcess(argv, out / "companion.log")
-    return TranslationPhase(maneuver.translation, companion, opts.kill_companion_s,
-                            opts.leave_offboard_s)
+    phase = TranslationPhase(maneuver.translation, companion, opts.kill_companion_s,
+                             opts.leave_offboard_s)
+    if companion is not None:
+        from tiltquad_px4.model.vehicle import load_vehicle
+
+        phase.log.events["companion_servos"] = [s.name for s in load_vehicle(opts.vehicle).servos
+                                                if s.name not in keep]
+    return phase
 
 
 def finish_translation(phase, out: Path, opts, say: Callable[[str], None]) -> dict | None:

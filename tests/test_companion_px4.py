@@ -7,7 +7,8 @@ build folder, e.g. PX4-Autopilot/build/px4_sitl_default; skipped without it).
   their last value while armed (Actuator Set outputs, ``FunctionActuatorSet.hpp``) and are at
   the trim once disarmed (PWM_MAIN_DISn);
 - PX4 leaves OFFBOARD at the same moment (the script switches it to Hold): the companion,
-  still running, returns the servos to trim within a second.
+  still running, returns its servos to trim within PX4's 1 s HEARTBEAT period (how it learns
+  of the mode) and a few cycles.
 """
 
 from __future__ import annotations
@@ -45,10 +46,10 @@ def test_killing_the_companion_mid_translation_leaves_px4_holding(tmp_path):
     deflected = [abs(u - TRIM_US) for u in f["servo_us_at_event"][:2]]   # phi2, phi4
     assert min(deflected) >= 20.0, f            # killed while the servos pushed sideways
     assert f["max_distance_m"] <= 2.0 and f["max_tilt_deg"] <= 30.0, f
-    # PX4 keeps the last DO_SET_ACTUATOR value (the companion's last commands of the
-    # cycle it was killed in may still arrive: a few us)
+    # PX4 keeps the last DO_SET_ACTUATOR value (commands sent just before the kill may
+    # still arrive: compare from 0.5 s on) until it disarms
     held = f["servo_us_end_of_watch"][:2]
-    assert held == pytest.approx(f["servo_us_at_event"][:2], abs=5)
+    assert held == pytest.approx(f["servo_us_after_0_5_s"][:2], abs=1)
     assert min(abs(u - TRIM_US) for u in held) >= 20.0, f
     assert f["servo_us_last"] == pytest.approx([TRIM_US] * 4, abs=2)
 
@@ -57,5 +58,7 @@ def test_px4_leaving_offboard_returns_the_servos_to_trim(tmp_path):
     f = _fly(tmp_path / "leave", "--leave-offboard-at", repr(Y_STEP_S + 2.0))
     assert f["event"] == "left_offboard"
     assert min(abs(u - TRIM_US) for u in f["servo_us_at_event"][:2]) >= 20.0, f
-    assert f["servo_trim_after_s"] is not None and f["servo_trim_after_s"] <= 1.0, f
+    # the companion learns of the mode from PX4's HEARTBEAT, sent at 1 Hz: trim within
+    # one heartbeat period and a few cycles
+    assert f["servo_trim_after_s"] is not None and f["servo_trim_after_s"] <= 1.2, f
     assert f["max_distance_m"] <= 2.0 and f["max_tilt_deg"] <= 30.0, f
