@@ -101,3 +101,41 @@ def test_the_level_translation_manoeuvre_is_2_m_steps_out_and_back():
     assert all(math.hypot(s.north_m, s.east_m) == pytest.approx(2.0) for s in lateral)
     assert {s.yaw_deg for s in m.translation} == {0.0, 90.0}
     assert all(s.duration_s >= 8.0 for s in m.translation)
+
+
+def test_the_companions_steps_are_placed_on_px4s_clock_when_the_clocks_drift(tmp_path):
+    """The simulation runs 10 % slower than the companion's clock: its reference changes
+    are found at the PX4 times its estimate matches the script's."""
+    from sitl_bridge.translation_report import companion_steps
+    from tiltquad_px4.companion.record import COMPANION_CHANNELS
+
+    def sim_time(tc: float) -> float:           # PX4's clock from the companion's
+        return 31.0 + 1.1 * (tc - 1.0)
+
+    targets = [(1.0, 2.0), (11.0, 0.0), (21.0, 2.0)]     # companion time, north target
+    def north(ts: float) -> float:              # the vehicle: first order to each target
+        x = 0.0
+        for tc, goal in targets:
+            t0 = sim_time(tc)
+            if ts < t0:
+                break
+            x = goal + (x - goal) * math.exp(-(min(ts, sim_time(tc + 10)) - t0) / TAU)
+        return x
+
+    path = tmp_path / "companion.mcap"
+    with Recorder(path, metadata={"vehicle": "aliv3"}, extra_channels=COMPANION_CHANNELS) as rec:
+        for i in range(1550):
+            tc = i * 0.02
+            rec.write("/companion/state", tc, {"state": 2 if tc >= 1.0 else 1, "armed": 1,
+                                               "offboard": int(tc >= 1.0), "airborne": 1})
+            rec.write("/estimate/state", tc, {"x": north(sim_time(tc)), "y": 0.0, "z": -2.0,
+                                              "roll": 0.0, "pitch": 0.0, "yaw": 0.0})
+            if tc >= 1.0:
+                goal = [g for t, g in targets if t <= tc + 1e-9][-1]
+                rec.write("/reference", tc, {"x": goal, "y": 0.0, "z": -2.0, "yaw": 0.0})
+    ts = np.arange(31.0, 31.0 + 1.1 * 30.0, 0.05)
+    samples = np.array([[t, north(t), 0.0, -2.0, 0, 0, 0] for t in ts])
+    steps = companion_steps(path, 31.0, samples)
+    assert [s["north"] for s in steps] == [2.0, 0.0, 2.0]
+    for s, (tc, _) in zip(steps, targets):
+        assert s["t_start"] == pytest.approx(sim_time(tc), abs=0.1)
