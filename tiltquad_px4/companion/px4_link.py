@@ -12,6 +12,7 @@ Sent, each from PX4 v1.17's handling:
   leaves one unchanged, param 7 = 0, the first set
   (``src/lib/mixer_module/functions/FunctionActuatorSet.hpp``); the commander acknowledges it.
 - COMMAND_LONG MAV_CMD_DO_SET_MODE (176) with PX4's OFFBOARD main mode (6).
+- COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL (511): the estimate at the loop's rate.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ SETPOINT_TYPE_MASK = 1 | 2 | 8 | 16 | 32 | 256 | 2048
 #: the messages that make PX4's estimate
 ESTIMATE_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE")
 _MAV_CMD_DO_SET_ACTUATOR = 187
+#: PX4 custom main mode AUTO and its TAKEOFF sub mode (px4_custom_mode.h)
+_PX4_MAIN_AUTO, _PX4_SUB_TAKEOFF = 4, 2
 _MAV_CMD_DO_SET_MODE = 176
 _MAV_AUTOPILOT_INVALID = 8
 _MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -59,12 +62,14 @@ class Estimate:
 
 
 class Px4Tracker:
-    """PX4's state from the messages it sends (no I/O: feed it with :meth:`on_message`)."""
+    """PX4's state from the messages it sends (no I/O: feed it with :meth:`on_message`).
+
+    The first autopilot heard is PX4; messages of other systems on the link are ignored."""
 
     def __init__(self) -> None:
         self.estimate = Estimate()
         self.system = self.component = None
-        self.armed = self.offboard = self.airborne = False
+        self.armed = self.offboard = self.airborne = self.taking_off = False
         self.t_heartbeat = self.t_position = self.t_attitude = None
         self.acks = 0
 
@@ -72,13 +77,16 @@ class Px4Tracker:
         """Take one received message at ``now`` (s, monotonic)."""
         kind = m.get_type()
         e = self.estimate
+        if self.system is not None and m.get_srcSystem() != self.system:
+            return                                        # another vehicle on the link
         if kind == "HEARTBEAT":
             if m.autopilot == _MAV_AUTOPILOT_INVALID:
                 return                                    # a ground station or a peer
             self.system, self.component = m.get_srcSystem(), m.get_srcComponent()
             self.armed = bool(m.base_mode & 128)
-            self.offboard = bool(m.base_mode & 1) and (m.custom_mode >> 16) & 0xFF == \
-                PX4_MAIN_OFFBOARD
+            main, sub = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
+            self.offboard = bool(m.base_mode & 1) and main == PX4_MAIN_OFFBOARD
+            self.taking_off = main == _PX4_MAIN_AUTO and sub == _PX4_SUB_TAKEOFF
             self.t_heartbeat = now
         elif kind == "LOCAL_POSITION_NED":
             e.x, e.y, e.z, e.vx, e.vy, e.vz = m.x, m.y, m.z, m.vx, m.vy, m.vz
@@ -98,7 +106,9 @@ class Px4Tracker:
 
         est = None if self.t_position is None or self.t_attitude is None else \
             max(age(self.t_position), age(self.t_attitude))
-        return Px4Status(age(self.t_heartbeat), est, self.armed, self.offboard, self.airborne)
+        # PX4 reports "in air" from the start of its take-off climb: airborne once it is done
+        return Px4Status(age(self.t_heartbeat), est, self.armed, self.offboard,
+                         self.airborne and not self.taking_off)
 
 
 class Px4Link:
@@ -120,6 +130,7 @@ class Px4Link:
         self.target = (1, 1)
         self.t0 = time.monotonic()
         self.sends = 0
+        self.send_s = 0.0             #: wall time spent in sends, s
 
     def receive(self) -> list:
         """Every message waiting now (non-blocking)."""
@@ -136,11 +147,13 @@ class Px4Link:
 
     def _send(self, fn, *args) -> None:
         with self.lock:
+            t0 = time.perf_counter()
             try:
                 fn(*args)
                 self.sends += 1
             except (OSError, ConnectionError):
                 pass                                       # link down: PX4 must cope
+            self.send_s += time.perf_counter() - t0
 
     def setpoint(self, z: float, yaw: float, ax: float, ay: float) -> None:
         """SET_POSITION_TARGET_LOCAL_NED: z position, yaw, x/y acceleration (NED)."""
@@ -153,6 +166,19 @@ class Px4Link:
         p = [float(v) for v in values[:6]] + [math.nan] * (6 - min(6, len(values)))
         self._send(self.mav.command_long_send, *self.target, _MAV_CMD_DO_SET_ACTUATOR, 0,
                    *p, 0.0)
+
+    def heartbeat(self) -> None:
+        """HEARTBEAT of an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot), so
+        that PX4 knows the companion's address on a link where it talks first."""
+        self._send(self.mav.heartbeat_send, 18, _MAV_AUTOPILOT_INVALID, 0, 0, 4)
+
+    def request_streams(self, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (511) for LOCAL_POSITION_NED and ATTITUDE at
+        ``rate_hz`` and EXTENDED_SYS_STATE at 5 Hz (PX4's ``mavlink_receiver.cpp`` sets the
+        stream rate of the link the command came on)."""
+        for msg_id, hz in ((32, rate_hz), (30, rate_hz), (245, 5.0)):
+            self._send(self.mav.command_long_send, *self.target, 511, 0, float(msg_id),
+                       1e6 / hz, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def request_offboard(self) -> None:
         """DO_SET_MODE: PX4's OFFBOARD (custom main mode 6)."""

@@ -44,7 +44,7 @@ class CompanionResult:
     cycles: int = 0
     wall_s: float = 0.0
     cpu_s: float = 0.0
-    send_s: float = 0.0
+    send_s: float = 0.0          #: wall time in the link's sends
     active_cycles: int = 0
     servo_limited_cycles: int = 0
     states: list[str] = field(default_factory=list)
@@ -71,12 +71,14 @@ class _Loop:
             vehicle, px4_servos=cfg.px4_servos) if cfg.px4_servos else None)
         self.trim = [actuator_set_value(s, 0.0) for s in vehicle.servos]
         self.link = Px4Link(cfg.connect)
+        self.link.target = (0, 0)                 # until PX4 is heard
         self.gcs = Px4Link(cfg.gcs) if cfg.gcs is not None else None
         self.tracker = Px4Tracker()
         self.safety = Safety(engage=cfg.engage)
         self.origin: Origin | None = None
         self.t_active = 0.0
         self.step_index = -1
+        self.next_heartbeat = 0.0
         self.result = CompanionResult()
 
     def receive(self, now: float) -> None:
@@ -90,8 +92,9 @@ class _Loop:
                 if forwarded and m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                     self.source.on_message(m)
         tr = self.tracker
-        if tr.system is not None:
+        if tr.system is not None and self.link.target != (tr.system, tr.component):
             self.link.target = (tr.system, tr.component)
+            self.link.request_streams(self.cfg.rate_hz)   # PX4 found: the estimate's rate
 
     def cycle(self, now: float, t_rel: float) -> bool:
         """One cycle; False once stopped."""
@@ -104,9 +107,11 @@ class _Loop:
                      f"{'OFFBOARD' if tr.offboard else 'not OFFBOARD'})")
         if act.state == "stopped":
             return False
+        if now >= self.next_heartbeat:
+            self.next_heartbeat = now + 1.0
+            self.link.heartbeat()
         e = tr.estimate
         out = sp = None
-        s0 = time.perf_counter()
         if act.run_law:
             if self.origin is None:
                 self.origin, self.t_active, self.step_index = \
@@ -133,7 +138,6 @@ class _Loop:
             if act.request_offboard:
                 self.say("companion: asking PX4 for OFFBOARD")
                 self.link.request_offboard()
-        res.send_s += time.perf_counter() - s0
         if self.rec is not None:
             self._record(t_rel, act.state, e, sp, out)
         return True
@@ -170,6 +174,7 @@ class _Loop:
 
     def close(self) -> None:
         self.result.actuator_acks = self.tracker.acks
+        self.result.send_s = self.link.send_s
         for link in (self.link, self.gcs):
             if link is not None:
                 link.close()
