@@ -50,6 +50,7 @@ nav:
       - Campaigns: guide/campaign.md
       - PX4 SITL: guide/sitl.md
       - Companion: guide/companion.md
+      - Companion and PX4: guide/companion-px4.md
       - Flight logs: guide/log.md
       - Identification: guide/identify.md
       - Python API: guide/python.md

@@ -19,6 +19,9 @@ stops the vehicle through small roll/pitch setpoints (``hold`` steps: a velocity
 - ``identification``: for ``model identify``: four rounds of short roll, pitch (8 deg,
   0.4 s each way) and yaw (20 deg) doublets; PX4's allocation turns them into motor and
   servo excursions (see :mod:`sitl_bridge.identification`).
+- ``level-translation``: position steps of 2 m in x, 2 m in y and 2 m along the 45 deg
+  diagonal (out and back, 10 s each), first with the heading held, then at 90 deg yaw;
+  flown by :mod:`sitl_bridge.translation` (PX4 position set-points, or the companion).
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ from dataclasses import dataclass
 
 from tiltquad_px4.errors import UserError
 
-__all__ = ["MANEUVERS", "AttitudeStep", "Maneuver", "get_maneuver"]
+__all__ = ["LEVEL_TRANSLATION_STEPS", "MANEUVERS", "AttitudeStep", "Maneuver",
+           "TranslationStep", "get_maneuver"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,30 @@ class AttitudeStep:
 
 
 @dataclass(frozen=True)
+class TranslationStep:
+    """Hold a position set-point for ``duration_s``: north, east in m and yaw in deg, from
+    where and how the steps began."""
+
+    duration_s: float
+    north_m: float = 0.0
+    east_m: float = 0.0
+    yaw_deg: float = 0.0
+
+
+def _translation_steps() -> tuple[TranslationStep, ...]:
+    """The companion's own table of the steps (one table for both flights)."""
+    from tiltquad_px4.companion.setpoints import LEVEL_TRANSLATION
+
+    return tuple(TranslationStep(st.hold_s, st.dx, st.dy, st.dyaw_deg)
+                 for st in LEVEL_TRANSLATION)
+
+
+#: the level-translation steps (``tiltquad_px4.companion.setpoints.LEVEL_TRANSLATION``): x, y,
+#: diagonal (out and back), heading held, then a 90 deg turn and the same at 90 deg
+LEVEL_TRANSLATION_STEPS = _translation_steps()
+
+
+@dataclass(frozen=True)
 class Maneuver:
     """A scripted flight."""
 
@@ -53,11 +81,13 @@ class Maneuver:
     takeoff_alt_m: float = 2.0
     hover_s: float = 10.0
     settle_s: float = 3.0
+    translation: tuple[TranslationStep, ...] = ()   #: position steps instead of ``steps``
 
     @property
     def duration_s(self) -> float:
         """Simulated time of the hover, the steps and the settling (without take-off/land)."""
-        return self.hover_s + sum(s.duration_s for s in self.steps) + self.settle_s
+        return (self.hover_s + sum(s.duration_s for s in self.steps + self.translation)
+                + self.settle_s)
 
 
 _YAW = (AttitudeStep(3.0, yaw_deg=90.0, hold=True), AttitudeStep(3.0, yaw_deg=0.0, hold=True),
@@ -83,6 +113,9 @@ MANEUVERS: dict[str, Maneuver] = {
         Maneuver("flight-test", "hover, attitude steps, the yaw manoeuvre, land", _ATT + _YAW),
         Maneuver("identification", "hover, roll, pitch and yaw doublets for model identify, "
                  "land", _identification_steps(), hover_s=5.0),
+        Maneuver("level-translation", "hover, 2 m position steps in x, y and diagonally, "
+                 "heading held and at 90 deg yaw, land", hover_s=5.0,
+                 translation=LEVEL_TRANSLATION_STEPS),
     )
 }
 

@@ -109,7 +109,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         ("mixer", "generate", "--out", "{out}"),
         {"--vehicle": VEH, "--out": OUT, "--px4": CHOICE, "--layout": CHOICE,
          "--mixer-name": TEXT, "--lateral-forces": FLAG, "--px4-default-gains": FLAG,
-         "--mocap": FLAG}),
+         "--mocap": FLAG, "--companion-tilts": FLAG}),
     ("control", "design"): Command(
         ("control", "design"),
         {"--vehicle": VEH, "--weights": CHOICE, "--rate": Num(1, 1e4), "--ideal": FLAG,
@@ -149,7 +149,8 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         ("sitl", "run", "--px4", "{px4}", "--no-netns", "--no-report", "--out", "{out}"),
         {**COMMON_SITL, "--px4": IN, "--airframe": IN, "--mixer": IN, "--maneuver": CHOICE,
          "--out": OUT, "--client": CHOICE, "--no-netns": FLAG, "--timeout": Num(1),
-         "--keep-workdir": FLAG, "--no-report": FLAG},
+         "--keep-workdir": FLAG, "--no-report": FLAG, "--companion": FLAG,
+         "--no-companion": FLAG, "--kill-companion-at": Num(0), "--leave-offboard-at": Num(0)},
         ok=(0, 1), hostile_only=True, examples=2, seconds=4.0, refusal=("--instance", "10")),
     ("companion",): Command(
         ("companion", "--connect", "udpin://127.0.0.1:14991", "--maneuver", "hover",
@@ -157,7 +158,7 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         {"--connect": TEXT, "--vehicle": VEH, "--maneuver": CHOICE, "--waypoints": IN,
          "--forward-setpoints": FLAG, "--gcs": TEXT, "--rate": Num(1, 1000),
          "--max-lateral-force": Num(0), "--duration": Num(0, tried=1.0), "--engage": FLAG,
-         "--record": OUT, "--mocap": TEXT},
+         "--record": OUT, "--mocap": TEXT, "--px4-servos": TEXT},
         examples=6, seconds=10.0, drop={"--waypoints": ("--maneuver", "hover"),
                                         "--forward-setpoints": ("--maneuver", "hover")}),
     ("demo",): Command(("demo", "--out", "{out}"),

@@ -17,7 +17,8 @@ BUILTIN_SCENARIOS = (
     "position-hold", "estimation", "full-system", "unfavourable-start", "flight-test",
 )
 #: ``sitl run --maneuver``: the names of ``sitl_bridge.maneuvers.MANEUVERS``
-MANEUVER_NAMES = ("hover", "yaw", "attitude-steps", "flight-test", "identification")
+MANEUVER_NAMES = ("hover", "yaw", "attitude-steps", "flight-test", "identification",
+                  "level-translation")
 
 #: ``--weights``: sorted names of ``tiltquad_px4.gnc.control.WEIGHT_SETS``
 WEIGHT_NAMES = ("thesis-bryson", "thesis-estimators", "thesis-separate", "tuned")

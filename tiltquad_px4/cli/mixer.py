@@ -109,6 +109,9 @@ def _add_generate(msub: Any) -> None:
     p.add_argument("--mocap", action="store_true",
                    help="EKF2 on motion capture (external vision position, height and yaw; "
                         "GPS and magnetometer off)")
+    p.add_argument("--companion-tilts", action="store_true",
+                   help="instead: PX4 >= v1.14 airframes in which PX4 allocates the motors "
+                   "alone and the tilt servos are companion outputs (DIR/airframes/companion/)")
     p.set_defaults(func=cmd_generate)
 
 
@@ -316,7 +319,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
     paths = generate(args.vehicle, args.out, px4=args.px4, layout=args.layout,
                      mixer_name=args.mixer_name, lateral=args.lateral_forces,
-                     default_gains=args.px4_default_gains, mocap=args.mocap)
+                     default_gains=args.px4_default_gains, mocap=args.mocap,
+                     companion_tilts=args.companion_tilts)
     for p in paths:
         print(p)
     return 0
