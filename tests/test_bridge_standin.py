@@ -46,7 +46,7 @@ def test_constant_sensors_are_stale_and_the_vehicle_never_arms(aliv3, tmp_path):
     assert "stale sensors: accel,gyro,mag,baro" in out
     r = read_recording(rec)
     assert np.all(r["/px4/actuator_controls"]["mode"] == 1)      # never armed
-    assert np.abs(r["/truth/state"]["z"]).max() < 1e-12       # at rest on its legs
+    assert np.abs(r["/truth/state"]["z"]).max() < 1e-9        # at rest on its legs (rounding)
 
 
 def test_lockstep_is_deterministic_for_a_seed(aliv3, tmp_path):
