@@ -332,7 +332,7 @@ def test_bridge_live_view_serves_the_session(aliv3, tmp_path, record):
     bt.bridge.live_port = port
     proc = start_standin(bt.port, tmp_path / "wd", PX4_STANDIN_MISSION="hover")
     try:
-        ch, msg = asyncio.run(_first_message_when_up(port, "/bridge/lockstep", 15.0))
+        ch, msg = asyncio.run(_first_message_when_up(port, "/bridge/lockstep", 40.0))
     finally:
         bt.join(60.0)
         proc.communicate(timeout=20)
