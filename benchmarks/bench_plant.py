@@ -84,9 +84,11 @@ def numpy_rhs(v, plant: Plant, w_cmd: np.ndarray, a_tgt: np.ndarray):
     tau_m = np.array([r.motor.time_constant for r in v.rotors])
     tau_s = np.array([s.time_constant for s in v.servos])
     rate_s = np.array([s.rate_limit for s in v.servos])
+    drag = np.array(v.drag.coefficients)                       # 1/2 rho cd A per body axis
 
     def f_numpy(_t: float, x: np.ndarray) -> np.ndarray:
-        """Eqs. 2.4.1/2.5.14-2.5.17 + 2.3.4/2.3.5 in NumPy, as a peer simulator writes it."""
+        """Eqs. 2.4.1/2.5.14-2.5.17 (with body drag) + 2.3.4/2.3.5 in NumPy, as a peer
+        simulator writes it."""
         q = x[6:10]
         w = x[10:13]
         om = x[13 : 13 + nm]
@@ -97,14 +99,15 @@ def numpy_rhs(v, plant: Plant, w_cmd: np.ndarray, a_tgt: np.ndarray):
         n[3] = [-np.sin(th4) * np.cos(phi4), np.sin(phi4) * np.cos(th4),
                 -np.cos(th4) * np.cos(phi4)]
         thrust = (kt * om**2)[:, None] * n
-        force = thrust.sum(axis=0)
-        moment = (np.cross(pos, thrust) - (spin * kq * om**2)[:, None] * n).sum(axis=0)
         qw, qx, qy, qz = q
         rot = np.array([
             [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
             [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
             [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
         ])
+        airspeed = rot.T @ x[3:6]                              # body axes, calm air
+        force = thrust.sum(axis=0) - drag * np.abs(airspeed) * airspeed
+        moment = (np.cross(pos, thrust) - (spin * kq * om**2)[:, None] * n).sum(axis=0)
         omega_mat = np.array([[0, -w[0], -w[1], -w[2]], [w[0], 0, w[2], -w[1]],
                               [w[1], -w[2], 0, w[0]], [w[2], w[1], -w[0], 0]])
         d = np.zeros_like(x)
