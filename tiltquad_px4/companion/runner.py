@@ -49,6 +49,8 @@ class CompanionResult:
     servo_limited_cycles: int = 0
     states: list[str] = field(default_factory=list)
     actuator_acks: int = 0
+    warm_cycles: int = 0         #: cycles of the first second (one-time imports, connection)
+    warm_cpu_s: float = 0.0      #: process CPU time they took
 
     @property
     def rate_hz(self) -> float:
@@ -57,7 +59,11 @@ class CompanionResult:
 
     @property
     def cpu_per_cycle_s(self) -> float:
-        """Process CPU time per cycle, s."""
+        """Process CPU time per cycle after the first second (the loop's steady cost), s;
+        over the whole run when it was shorter."""
+        n = self.cycles - self.warm_cycles
+        if self.warm_cycles and n > 0:
+            return (self.cpu_s - self.warm_cpu_s) / n
         return self.cpu_s / self.cycles if self.cycles else 0.0
 
 
@@ -224,6 +230,9 @@ def run_companion(vehicle, cfg: CompanionConfig, source, stop: threading.Event,
             if not loop.cycle(now, now - start):
                 break
             loop.result.cycles += 1
+            if loop.result.cycles == round(cfg.rate_hz):      # one second in
+                loop.result.warm_cycles = loop.result.cycles
+                loop.result.warm_cpu_s = time.process_time() - cpu0
             deadline += period
             delay = deadline - time.monotonic()
             if delay > 0:
