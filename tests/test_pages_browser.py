@@ -346,3 +346,25 @@ def test_demo_index_page(chromium, tmp_path, artefacts):
         if r["ours"] is not None and math.isfinite(r["ours"]):
             assert number(shown[4].split()[0]) == pytest.approx(r["ours"], rel=0.01, abs=0.01)
     assert "scenarios/attitude-steps/summary.html" in page.read_text()
+
+
+def test_campaign_summary_page(chromium, tmp_path, artefacts):
+    """``sim campaign``'s summary.html: the histograms drawn, the sensitivity table and the
+    worst samples' table as results.parquet has them."""
+    import pyarrow.parquet as pq
+
+    from tiltquad_px4.campaign.analysis import by_sample, sensitivity
+
+    quick = Path(__file__).parent / "data" / "campaign" / "quick.toml"
+    out = tmp_path / "camp"
+    assert main(["sim", "campaign", str(quick), "--out", str(out), "--samples", "12",
+                 "--no-progress"]) == 0
+    seen = check_page(chromium, out / "summary.html", artefacts, "campaign.png")
+    assert set(seen["figures"]) == {"histograms"}
+    samples = by_sample(pq.read_table(out / "results.parquet").to_pylist())
+    ranking = sensitivity(samples)
+    sens = next(t for t in seen["tables"] if t[0][:1] == ["parameter"])
+    assert [r[0] for r in sens[1:]] == [s.parameter for s in ranking]
+    assert number(sens[1][1]) == pytest.approx(ranking[0].rho_margin, abs=6e-3)
+    worst = next(t for t in seen["tables"] if t[0][:2] == ["sample", "scenario"])
+    assert all(r[-1].startswith("tiltquad-px4 sim run ") for r in worst[1:])
