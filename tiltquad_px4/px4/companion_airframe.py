@@ -55,6 +55,7 @@ from tiltquad_px4.px4.generate import (
     modern_config,
     modern_tail_lines,
     param_lines,
+    qgc_params_file,
     servo_role,
     source_lines,
 )
@@ -383,16 +384,10 @@ def companion_airframe_text(v: Vehicle, src: VehicleSource, cc: CompanionConfig,
 def companion_params_text(v: Vehicle, src: VehicleSource, cc: CompanionConfig,
                           command: str) -> str:
     """QGroundControl parameter file of the companion airframe (tab-separated)."""
-    head = ["Onboard parameters for Vehicle 1", "",
-            f"tiltquad-px4 companion-tilts parameters for {v.name} (PX4 >= v1.14)."]
-    head += source_lines(src, command)
-    head += ["Load in QGroundControl (Parameters > Tools > Load from file), then reboot.",
-             "See the companion airframe file for the method and the offboard-loss design.",
-             "", "Vehicle-Id Component-Id Name Value Type"]
-    lines = comment_lines(head)
-    for p in cc.params_ca + cc.params_tune + cc.params_safety + cc.params_out + cc.params_hil:
-        lines.append(f"1\t1\t{p.name}\t{p.text()}\t{p.type}")
-    return "\n".join(lines) + "\n"
+    return qgc_params_file(
+        f"tiltquad-px4 companion-tilts parameters for {v.name} (PX4 >= v1.14).", src, command,
+        "See the companion airframe file for the method and the offboard-loss design.",
+        cc.params_ca + cc.params_tune + cc.params_safety + cc.params_out + cc.params_hil)
 
 
 def companion_files(v: Vehicle, src: VehicleSource, a: Allocation, out: Path,

@@ -46,7 +46,7 @@ if TYPE_CHECKING:
 
 __all__ = ["AXIS_TEXT", "comment_lines", "file_stem", "generate", "gps_delay_lines",
            "ground_effect_lines", "hover_thrust", "HoverThrust", "LAYOUTS", "matrix_lines",
-           "param_lines", "source_lines",
+           "param_lines", "qgc_params_file", "source_lines",
            "legacy_airframe_text", "LEGACY_AUTOSTART", "legacy_mixer_text", "load_vehicle_source",
            "modern_airframe_text", "MODERN_AUTOSTART", "modern_config", "ModernConfig",
            "MPC_THR_HOVER_RANGE", "Param", "params_text", "PX4_RATE_LOOP_DT", "PX4_TARGETS",
@@ -765,15 +765,24 @@ def params_text(v: Vehicle, src: VehicleSource, mc: ModernConfig, command: str,
                 gains: GainBlock | None = None) -> str:
     """QGroundControl parameter file (tab-separated: vehicle id, component id, name, value,
     MAV_PARAM_TYPE); ``gains`` as in :func:`legacy_airframe_text`."""
-    head = ["Onboard parameters for Vehicle 1", "",
-            f"tiltquad-px4 control allocation parameters for {v.name} (PX4 >= v1.14)."]
+    return qgc_params_file(
+        f"tiltquad-px4 control allocation parameters for {v.name} (PX4 >= v1.14).", src,
+        command, "See the airframe file for the method and what the representation cannot "
+        "express.", mc.params_ca + mc.params_tune + _gain_params(gains) + mc.params_out
+        + mc.params_hil)
+
+
+def qgc_params_file(title: str, src: VehicleSource, command: str, see: str,
+                    params: tuple[Param, ...]) -> str:
+    """A QGroundControl parameter file: the commented head (``title``, the source, how to
+    load it, ``see``), then one tab-separated line per parameter (vehicle id, component id,
+    name, value, MAV_PARAM_TYPE)."""
+    head = ["Onboard parameters for Vehicle 1", "", title]
     head += source_lines(src, command)
     head += ["Load in QGroundControl (Parameters > Tools > Load from file), then reboot.",
-             "See the airframe file for the method and what the representation cannot express.",
-             "", "Vehicle-Id Component-Id Name Value Type"]
+             see, "", "Vehicle-Id Component-Id Name Value Type"]
     lines = comment_lines(head)
-    for p in mc.params_ca + mc.params_tune + _gain_params(gains) + mc.params_out + mc.params_hil:
-        lines.append(f"1\t1\t{p.name}\t{p.text()}\t{p.type}")
+    lines += [f"1\t1\t{p.name}\t{p.text()}\t{p.type}" for p in params]
     return "\n".join(lines) + "\n"
 
 
